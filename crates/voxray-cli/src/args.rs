@@ -1,0 +1,307 @@
+//! Command-line options shared by the subcommands, and their parsers.
+//!
+//! Options that a `--scene` also sets are `Option`s: given, they override the scene; absent, the
+//! scene's value (or the documented default) holds.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use crate::scenes::View;
+
+/// Parses `a,b,c` into three numbers.
+pub fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        return Err(format!("expected three comma-separated numbers like 1,0.5,2, got '{s}'"));
+    }
+    let mut out = [0.0; 3];
+    for (o, p) in out.iter_mut().zip(parts) {
+        *o = p.parse::<f64>().map_err(|_| format!("'{p}' is not a number"))?;
+        if !o.is_finite() {
+            return Err(format!("'{p}' is not finite"));
+        }
+    }
+    Ok(out)
+}
+
+/// Parses `a,b,c` into three positive integers.
+pub fn parse_dims(s: &str) -> Result<[usize; 3], String> {
+    let v = parse_vec3(s)?;
+    if v.iter().any(|x| *x < 1.0 || x.fract() != 0.0) {
+        return Err(format!("expected three positive whole numbers like 256,256,128, got '{s}'"));
+    }
+    Ok(v.map(|x| x as usize))
+}
+
+/// Parses an image size `N` or `WxH`.
+pub fn parse_size(s: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("expected an image size like 512 or 640x480, got '{s}'");
+    let (w, h) = match s.split_once(['x', 'X']) {
+        Some((w, h)) => (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?),
+        None => {
+            let n = s.parse().map_err(|_| bad())?;
+            (n, n)
+        }
+    };
+    if w == 0 || h == 0 || w > 16384 || h > 16384 {
+        return Err(format!("image size {w}x{h} must be between 1 and 16384 on each side"));
+    }
+    Ok((w, h))
+}
+
+/// Parses a byte count like `8G`, `512M`, `100000`.
+pub fn parse_bytes(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let (num, mul) = match t.chars().last().map(|c| c.to_ascii_uppercase()) {
+        Some('K') => (&t[..t.len() - 1], 1u64 << 10),
+        Some('M') => (&t[..t.len() - 1], 1 << 20),
+        Some('G') => (&t[..t.len() - 1], 1 << 30),
+        Some('T') => (&t[..t.len() - 1], 1 << 40),
+        _ => (t, 1),
+    };
+    let n: f64 = num.parse().map_err(|_| format!("expected a size like 8G or 512M, got '{s}'"))?;
+    if !(n.is_finite() && n > 0.0) {
+        return Err(format!("memory cap must be positive, got '{s}'"));
+    }
+    Ok((n * mul as f64) as u64)
+}
+
+/// Parses an opacity in [0, 1].
+pub fn parse_unit(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if !(0.0..=1.0).contains(&v) {
+        return Err(format!("{v} must be between 0 and 1"));
+    }
+    Ok(v)
+}
+
+/// Parses a positive number.
+pub fn parse_positive(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if !(v.is_finite() && v > 0.0) {
+        return Err(format!("{v} must be a positive number"));
+    }
+    Ok(v)
+}
+
+/// Parses a non-negative number.
+pub fn parse_non_negative(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if !(v.is_finite() && v >= 0.0) {
+        return Err(format!("{v} must be zero or positive"));
+    }
+    Ok(v)
+}
+
+/// Where the volume comes from.
+#[derive(Args, Debug, Clone)]
+pub struct InputArgs {
+    /// Volume file (.nii, .nii.gz, .hdr/.img, .nrrd, .nhdr, .mha, .mhd, .vti), a DICOM directory, or a
+    /// raw file / printf slice pattern with --raw-*. Omitted: the built-in Shepp–Logan phantom (or the
+    /// --scene's file).
+    pub input: Option<PathBuf>,
+
+    /// A BENCH.md scene: E-semi, E-opaque, A-semi, A-opaque. Sets data, transfer function, camera,
+    /// light, material, step and early termination; explicit options override it.
+    #[arg(long, value_name = "NAME")]
+    pub scene: Option<String>,
+
+    /// Scene view: standard (az 30°, el 20°), inner (eye at the centre looking +x, 60° fov) or orbit
+    /// (12 views, az 0…330°). [default: standard]
+    #[arg(long, value_enum)]
+    pub view: Option<View>,
+
+    /// Directory holding the scenes' data.
+    #[arg(long, value_name = "DIR", default_value = "../shared/data")]
+    pub data_dir: PathBuf,
+
+    /// Edge of the built-in phantom in voxels.
+    #[arg(long, value_name = "N", default_value_t = 128, value_parser = clap::value_parser!(u16).range(2..=1024))]
+    pub phantom_size: u16,
+
+    /// Raw input: dimensions X,Y,Z (with --raw-series, Z may be given as the slice count).
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_dims)]
+    pub raw_dims: Option<[usize; 3]>,
+
+    /// Raw input: voxel type (u8, i8, u16, i16, u32, i32, u64, i64, f32, f64). [default: u8]
+    #[arg(long, value_name = "TYPE")]
+    pub raw_type: Option<String>,
+
+    /// Raw input: byte order.
+    #[arg(long, value_enum, default_value = "little")]
+    pub raw_endian: EndianArg,
+
+    /// Raw input: bytes to skip at the start of each file.
+    #[arg(long, value_name = "BYTES", default_value_t = 0)]
+    pub raw_header: u64,
+
+    /// Raw input: voxel spacing X,Y,Z. [default: 1,1,1]
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3)]
+    pub raw_spacing: Option<[f64; 3]>,
+
+    /// Raw input is a numbered slice series: the input is a printf pattern such as `quarter.%d` and
+    /// this gives the first and last number, e.g. 1,93.
+    #[arg(long, value_name = "FIRST,LAST")]
+    pub raw_series: Option<String>,
+
+    /// Largest volume (voxel bytes) a file may make voxray allocate.
+    #[arg(long, value_name = "SIZE", default_value = "8G", value_parser = parse_bytes)]
+    pub max_memory: u64,
+}
+
+/// Byte order on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EndianArg {
+    /// Least significant byte first.
+    Little,
+    /// Most significant byte first.
+    Big,
+}
+
+/// Transfer function, camera, light, material and sampling.
+#[derive(Args, Debug, Clone)]
+pub struct RenderArgs {
+    /// Image size: N for N×N, or WxH. [default: 512]
+    #[arg(long, value_name = "N|WxH", value_parser = parse_size)]
+    pub size: Option<(usize, usize)>,
+
+    /// Transfer-function preset: ct-bone, ct-soft-tissue, ct-angio, mr-brain, semi-transparent, opaque.
+    /// [default: the phantom's own, or semi-transparent for files]
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["ramp", "tf"])]
+    pub preset: Option<String>,
+
+    /// The seed's ramp in physical values: 0…LTh → 0, LTh…HTh → 0…HIGHOP, HTh…max → HIGHOP…1.
+    #[arg(long, value_name = "LTH,HTH,HIGHOP", value_parser = parse_vec3, conflicts_with = "tf")]
+    pub ramp: Option<[f64; 3]>,
+
+    /// Transfer function from a JSON file (format in the README).
+    #[arg(long, value_name = "FILE")]
+    pub tf: Option<PathBuf>,
+
+    /// Colour of semi-transparent material with --ramp. [default: 0.85,0.55,0.35]
+    #[arg(long, value_name = "R,G,B", value_parser = parse_vec3)]
+    pub semi_color: Option<[f64; 3]>,
+
+    /// Colour of opaque material with --ramp. [default: 1,0.97,0.9]
+    #[arg(long, value_name = "R,G,B", value_parser = parse_vec3)]
+    pub opaque_color: Option<[f64; 3]>,
+
+    /// Orbit azimuth around the volume centre, degrees. [default: 30]
+    #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
+    pub azimuth: Option<f64>,
+
+    /// Orbit elevation, degrees. [default: 20]
+    #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
+    pub elevation: Option<f64>,
+
+    /// Zoom: 1 fits the volume's bounding sphere to 90 % of the image height. [default: 1]
+    #[arg(long, value_parser = parse_positive)]
+    pub zoom: Option<f64>,
+
+    /// Vertical field of view, degrees (perspective). [default: 30; 60 for the inner view]
+    #[arg(long, value_name = "DEG", value_parser = parse_positive)]
+    pub fov: Option<f64>,
+
+    /// Parallel (orthographic) projection instead of perspective.
+    #[arg(long)]
+    pub ortho: bool,
+
+    /// Explicit eye position X,Y,Z in scene (world) coordinates; the eye may be inside the volume.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub eye: Option<[f64; 3]>,
+
+    /// Point looked at, with --eye. [default: the volume centre]
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub target: Option<[f64; 3]>,
+
+    /// Up vector, with --eye. [default: 0,0,1]
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub up: Option<[f64; 3]>,
+
+    /// Near clipping distance along the view direction. [default: 0]
+    #[arg(long, value_parser = parse_non_negative)]
+    pub near: Option<f64>,
+
+    /// Far clipping distance along the view direction. [default: infinite]
+    #[arg(long, value_parser = parse_positive)]
+    pub far: Option<f64>,
+
+    /// Rotate the volume about its centre by X,Y,Z degrees (x first, then y, then z).
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub rotate: Option<[f64; 3]>,
+
+    /// Scale the volume about its centre. [default: 1]
+    #[arg(long, value_parser = parse_positive)]
+    pub scale: Option<f64>,
+
+    /// Translate the volume by X,Y,Z scene units.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub translate: Option<[f64; 3]>,
+
+    /// A light, repeatable: `dir:X,Y,Z` (direction towards it) or `point:X,Y,Z` (position), each
+    /// optionally `@R,G,B`. [default: one white directional light towards o(az+30°, el+30°)]
+    #[arg(long, value_name = "SPEC")]
+    pub light: Vec<String>,
+
+    /// Ambient coefficient ka. [default: 0.3]
+    #[arg(long, value_parser = parse_non_negative)]
+    pub ambient: Option<f64>,
+    /// Diffuse coefficient kd. [default: 0.6]
+    #[arg(long, value_parser = parse_non_negative)]
+    pub diffuse: Option<f64>,
+    /// Specular coefficient ks. [default: 0.3]
+    #[arg(long, value_parser = parse_non_negative)]
+    pub specular: Option<f64>,
+    /// Specular exponent. [default: 20]
+    #[arg(long, value_parser = parse_positive)]
+    pub shininess: Option<f64>,
+
+    /// Sample distance in voxels (the shortest voxel edge). [default: 0.5]
+    #[arg(long, value_parser = parse_positive)]
+    pub step: Option<f64>,
+
+    /// Distance in voxels for which transfer-function opacities are given. [default: 1]
+    #[arg(long, value_parser = parse_positive)]
+    pub reference_step: Option<f64>,
+
+    /// Early ray termination at this accumulated opacity; 1 disables it. [default: 0.95]
+    #[arg(long, value_name = "OPACITY", value_parser = parse_unit)]
+    pub early_termination: Option<f64>,
+
+    /// Background colour R,G,B in [0, 1]. [default: 0,0,0]
+    #[arg(long, value_name = "R,G,B", value_parser = parse_vec3)]
+    pub background: Option<[f64; 3]>,
+
+    /// Gray-scale output.
+    #[arg(long)]
+    pub gray: bool,
+
+    /// Nearest-neighbour sampling (a fast preview) instead of trilinear.
+    #[arg(long)]
+    pub nearest: bool,
+
+    /// Worker threads. [default: all cores]
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=1024))]
+    pub threads: Option<u16>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parsers_accept_good_and_explain_bad() {
+        assert_eq!(parse_vec3("1, -2,3.5"), Ok([1.0, -2.0, 3.5]));
+        assert!(parse_vec3("1,2").unwrap_err().contains("three"));
+        assert!(parse_vec3("1,nan,2").is_err());
+        assert_eq!(parse_size("640x480"), Ok((640, 480)));
+        assert_eq!(parse_size("256"), Ok((256, 256)));
+        assert!(parse_size("0").is_err());
+        assert_eq!(parse_bytes("8G"), Ok(8 << 30));
+        assert_eq!(parse_bytes("512m"), Ok(512 << 20));
+        assert!(parse_bytes("-1").is_err());
+        assert!(parse_dims("2,0,3").is_err());
+        assert!(parse_unit("1.5").is_err());
+    }
+}

@@ -1,0 +1,104 @@
+//! `voxray render`: classify, render one view or an orbit, write PNGs, report statistics.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use serde_json::json;
+use voxray_core::raycast;
+use voxray_core::transfer::classify;
+
+use crate::args::{InputArgs, RenderArgs};
+use crate::progress::Progress;
+use crate::setup::{self, Job};
+
+/// Options of `voxray render`.
+#[derive(Args, Debug)]
+pub struct RenderCmd {
+    #[command(flatten)]
+    input: InputArgs,
+    #[command(flatten)]
+    render: RenderArgs,
+    /// Output PNG (an orbit writes NAME-az000.png … NAME-az330.png).
+    #[arg(short, long, value_name = "FILE.png", default_value = "voxray.png")]
+    output: PathBuf,
+    /// Print human-readable statistics.
+    #[arg(long)]
+    stats: bool,
+    /// Print statistics as one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `voxray render`.
+pub fn run(cmd: RenderCmd) -> Result<()> {
+    let scene_def = setup::bench_scene(&cmd.input)?;
+    let input = setup::load_input(&cmd.input, scene_def)?;
+    let job = Job::new(&cmd.render, &cmd.input, scene_def, &input)?;
+    let (w, h) = job.size;
+    setup::with_threads(job.threads(), || -> Result<()> {
+        let t = Instant::now();
+        let opacity = classify(&input.volume, &job.tf);
+        let classify_ms = t.elapsed().as_secs_f64() * 1e3;
+        // Cameras need the volume's place in the scene, which does not depend on the lights.
+        let probe = job.scene(&input.volume, &opacity, &[]);
+        let views = job.views(probe.center(), probe.radius());
+        let mut frames = Vec::new();
+        for v in &views {
+            let scene = job.scene(&input.volume, &opacity, &v.lights);
+            let bar = Progress::new(1, &v.label);
+            let frame = raycast::render_with_progress(&scene, &v.camera, w, h, &|d, n| bar.update(d, n));
+            bar.finish();
+            let out = if views.len() > 1 { setup::labelled_path(&cmd.output, &v.label) } else { cmd.output.clone() };
+            voxray_io::image_out::write_png(&out, &frame.image, job.settings.gray)
+                .with_context(|| format!("cannot write the image to {}", out.display()))?;
+            frames.push((v.label.clone(), out, frame.stats));
+        }
+        let threads = rayon::current_num_threads();
+        if cmd.json {
+            let fr: Vec<_> = frames
+                .iter()
+                .map(|(l, o, s)| json!({"view": l, "output": o, "stats": s, "samples_per_ray": s.samples_per_ray()}))
+                .collect();
+            let d = input.volume.dims();
+            let out = json!({
+                "input": input.label, "format": input.format, "dims": d,
+                "scalar_type": input.volume.scalar_type().name(),
+                "size": [w, h], "method": "reference", "threads": threads,
+                "classify_ms": classify_ms, "occupancy": opacity.occupancy(), "frames": fr,
+            });
+            println!("{}", serde_json::to_string_pretty(&out)?);
+        } else if cmd.stats {
+            let d = input.volume.dims();
+            println!(
+                "{} ({}, {}×{}×{} {}), {w}×{h}, method reference, {threads} threads",
+                input.label,
+                input.format,
+                d[0],
+                d[1],
+                d[2],
+                input.volume.scalar_type()
+            );
+            println!("  classify {classify_ms:9.1} ms   occupancy {:.1} %", opacity.occupancy() * 100.0);
+            for (l, o, s) in &frames {
+                println!(
+                    "  {l:<9}{:9.1} ms   rays {} (hit {})   samples {} ({:.1}/ray)   shaded {}   terminated {}   → {}",
+                    s.time_ms,
+                    s.rays,
+                    s.rays_hit,
+                    s.samples,
+                    s.samples_per_ray(),
+                    s.shaded,
+                    s.terminated,
+                    o.display()
+                );
+            }
+        } else {
+            for (_, o, _) in &frames {
+                eprintln!("wrote {}", o.display());
+            }
+        }
+        Ok(())
+    })?
+}

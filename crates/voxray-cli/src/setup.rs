@@ -1,0 +1,331 @@
+//! Turns command-line options (and a `--scene`) into a loaded volume and a render job.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use glam::DVec3;
+use voxray_core::camera::{Camera, Placement, Projection};
+use voxray_core::raycast::{Interpolation, RenderSettings, Scene};
+use voxray_core::shade::{Light, Material};
+use voxray_core::transfer::{ColorMap, OPAQUE_COLOR, SEMI_COLOR, TransferFunction};
+use voxray_core::{ScalarType, Volume, phantom};
+use voxray_io::raw::RawSpec;
+use voxray_io::{Endian, ReadOptions};
+
+use crate::args::{EndianArg, InputArgs, RenderArgs};
+use crate::scenes::{self, BenchScene, View};
+
+/// A volume and where it came from.
+pub struct Input {
+    /// The volume.
+    pub volume: Volume,
+    /// Format name.
+    pub format: &'static str,
+    /// What to call it in messages.
+    pub label: String,
+    /// Whether it is the built-in phantom.
+    pub is_phantom: bool,
+}
+
+/// The scene named by `--scene`, if any.
+pub fn bench_scene(input: &InputArgs) -> Result<Option<&'static BenchScene>> {
+    input.scene.as_deref().map(scenes::find).transpose()
+}
+
+fn parse_scalar_type(s: &str) -> Result<ScalarType> {
+    use ScalarType::*;
+    Ok(match s.to_ascii_lowercase().as_str() {
+        "u8" | "uint8" | "uchar" => U8,
+        "i8" | "int8" | "char" => I8,
+        "u16" | "uint16" | "ushort" => U16,
+        "i16" | "int16" | "short" => I16,
+        "u32" | "uint32" | "uint" => U32,
+        "i32" | "int32" | "int" => I32,
+        "u64" | "uint64" => U64,
+        "i64" | "int64" => I64,
+        "f32" | "float" | "float32" => F32,
+        "f64" | "double" | "float64" => F64,
+        _ => bail!("unknown --raw-type '{s}'; must be one of: u8, i8, u16, i16, u32, i32, u64, i64, f32, f64"),
+    })
+}
+
+/// Loads the input: a file or DICOM directory, a raw file or series, a scene's file, or the phantom.
+pub fn load_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input> {
+    let opts = ReadOptions { max_bytes: args.max_memory };
+    let path: PathBuf = match (&args.input, scene) {
+        (Some(p), _) => p.clone(),
+        (None, Some(s)) => {
+            let p = args.data_dir.join(s.file);
+            if !p.exists() {
+                bail!(
+                    "scene {} needs {} which is not there; point --data-dir at the shared data directory",
+                    s.name,
+                    p.display()
+                );
+            }
+            p
+        }
+        (None, None) => {
+            let n = args.phantom_size as usize;
+            return Ok(Input {
+                volume: phantom::shepp_logan(n),
+                format: "procedural",
+                label: format!("Shepp–Logan phantom {n}³"),
+                is_phantom: true,
+            });
+        }
+    };
+    let label = path.display().to_string();
+    if let Some(dims) = args.raw_dims {
+        let spec = RawSpec {
+            dims,
+            scalar_type: parse_scalar_type(args.raw_type.as_deref().unwrap_or("u8"))?,
+            endian: match args.raw_endian {
+                EndianArg::Little => Endian::Little,
+                EndianArg::Big => Endian::Big,
+            },
+            header_bytes: args.raw_header,
+            spacing: args.raw_spacing.unwrap_or([1.0; 3]),
+            origin: [0.0; 3],
+        };
+        let volume = match &args.raw_series {
+            Some(range) => {
+                let (a, b) = range
+                    .split_once(',')
+                    .and_then(|(a, b)| Some((a.trim().parse::<i64>().ok()?, b.trim().parse::<i64>().ok()?)))
+                    .with_context(|| format!("--raw-series expects FIRST,LAST like 1,93, got '{range}'"))?;
+                let pattern = path.to_str().context("the slice pattern must be valid UTF-8")?;
+                voxray_io::raw::read_slice_series(pattern, a, b, &spec, &opts)?
+            }
+            None => voxray_io::raw::read_raw(&path, &spec, &opts)?,
+        };
+        return Ok(Input { volume, format: "raw", label, is_phantom: false });
+    }
+    if args.raw_type.is_some() || args.raw_series.is_some() || args.raw_spacing.is_some() {
+        bail!("--raw-type, --raw-series and --raw-spacing describe raw input and need --raw-dims");
+    }
+    let (volume, format) = voxray_io::load(&path, &opts)?;
+    Ok(Input { volume, format: format.name(), label, is_phantom: false })
+}
+
+/// One view to render: a label, its camera and its lights.
+pub struct ViewJob {
+    /// Label used in file names and reports (`az030`, `inner`, …).
+    pub label: String,
+    /// Camera.
+    pub camera: Camera,
+    /// Lights.
+    pub lights: Vec<Light>,
+}
+
+/// Everything a render needs except the volume.
+pub struct Job {
+    /// Transfer function.
+    pub tf: TransferFunction,
+    /// Volume placement.
+    pub placement: Placement,
+    /// Material.
+    pub material: Material,
+    /// Sampling and compositing settings.
+    pub settings: RenderSettings,
+    /// Image width and height.
+    pub size: (usize, usize),
+    /// Which view(s).
+    pub view: View,
+    /// Explicit lights (empty: BENCH.md's rule per view).
+    pub lights: Vec<Light>,
+    args: RenderArgs,
+}
+
+fn parse_light(spec: &str) -> Result<Light> {
+    let (kind, rest) = spec
+        .split_once(':')
+        .with_context(|| format!("light '{spec}' must look like dir:X,Y,Z or point:X,Y,Z, optionally @R,G,B"))?;
+    let (pos, color) = match rest.split_once('@') {
+        Some((p, c)) => (p, Some(c)),
+        None => (rest, None),
+    };
+    let v = crate::args::parse_vec3(pos).map_err(|e| anyhow::anyhow!("light '{spec}': {e}"))?;
+    let color = match color {
+        Some(c) => crate::args::parse_vec3(c).map_err(|e| anyhow::anyhow!("light '{spec}' colour: {e}"))?,
+        None => [1.0; 3],
+    };
+    match kind {
+        "dir" | "directional" => {
+            if v == [0.0; 3] {
+                bail!("light '{spec}': a direction cannot be 0,0,0");
+            }
+            Ok(Light::Directional { towards: v, color })
+        }
+        "point" => Ok(Light::Point { position: v, color, reference_distance: 0.0 }),
+        _ => bail!("light '{spec}': kind must be one of: dir, point"),
+    }
+}
+
+impl Job {
+    /// Resolves options against the scene and the input.
+    pub fn new(args: &RenderArgs, input_args: &InputArgs, scene: Option<&BenchScene>, input: &Input) -> Result<Job> {
+        let mut tf = if let Some(file) = &args.tf {
+            let text = std::fs::read_to_string(file)
+                .with_context(|| format!("cannot read transfer function {}", file.display()))?;
+            TransferFunction::from_json(&text).with_context(|| format!("in {}", file.display()))?
+        } else if let Some([lth, hth, high_op]) = args.ramp {
+            let tf = TransferFunction::ramp(lth, hth, high_op);
+            tf.validate().context("--ramp")?;
+            tf
+        } else if let Some(p) = &args.preset {
+            TransferFunction::preset(p)?
+        } else if let Some(s) = scene {
+            TransferFunction::ramp(s.lth, s.hth, s.high_op)
+        } else if input.is_phantom {
+            phantom::default_transfer()
+        } else {
+            TransferFunction::preset("semi-transparent")?
+        };
+        if args.semi_color.is_some() || args.opaque_color.is_some() {
+            tf.color = ColorMap::ByOpacity {
+                semi: args.semi_color.unwrap_or(SEMI_COLOR),
+                opaque: args.opaque_color.unwrap_or(OPAQUE_COLOR),
+            };
+            tf.validate().context("--semi-color/--opaque-color")?;
+        }
+        let defaults = RenderSettings::default();
+        let settings = RenderSettings {
+            step: args.step.unwrap_or(defaults.step),
+            reference_step: args.reference_step.unwrap_or(defaults.reference_step),
+            early_termination: args.early_termination.unwrap_or(defaults.early_termination),
+            background: args.background.unwrap_or(defaults.background),
+            gray: args.gray,
+            interpolation: if args.nearest { Interpolation::Nearest } else { Interpolation::Trilinear },
+        };
+        let material = Material::default();
+        let material = Material {
+            ambient: args.ambient.unwrap_or(material.ambient),
+            diffuse: args.diffuse.unwrap_or(material.diffuse),
+            specular: args.specular.unwrap_or(material.specular),
+            shininess: args.shininess.unwrap_or(material.shininess),
+        };
+        let placement = Placement {
+            rotate_deg: args.rotate.unwrap_or([0.0; 3]),
+            scale: args.scale.unwrap_or(1.0),
+            translate: args.translate.unwrap_or([0.0; 3]),
+        };
+        let lights = args.light.iter().map(|s| parse_light(s)).collect::<Result<Vec<_>>>()?;
+        if let (Some(n), Some(f)) = (args.near, args.far) {
+            if n >= f {
+                bail!("--near {n} must be less than --far {f}");
+            }
+        }
+        Ok(Job {
+            tf,
+            placement,
+            material,
+            settings,
+            size: args.size.unwrap_or((512, 512)),
+            view: input_args.view.unwrap_or(View::Standard),
+            lights,
+            args: args.clone(),
+        })
+    }
+
+    /// Prepares the render scene for a classified volume.
+    pub fn scene<'a>(
+        &self,
+        volume: &Volume,
+        opacity: &'a voxray_core::transfer::OpacityVolume,
+        lights: &[Light],
+    ) -> Scene<'a> {
+        Scene::new(opacity, &volume.geometry(), &self.placement, lights, &self.material, self.settings)
+    }
+
+    fn projection(&self, default_fov: f64) -> Projection {
+        if self.args.ortho {
+            Projection::Orthographic { height: 1.0 }
+        } else {
+            Projection::Perspective { fov_y_deg: self.args.fov.unwrap_or(default_fov) }
+        }
+    }
+
+    /// The views to render, with cameras placed around the volume as the scene sits in `center`
+    /// with bounding `radius`.
+    pub fn views(&self, center: DVec3, radius: f64) -> Vec<ViewJob> {
+        let a = &self.args;
+        let lights = |az: f64, el: f64| {
+            if self.lights.is_empty() { vec![scenes::bench_light(az, el)] } else { self.lights.clone() }
+        };
+        let clip = |mut c: Camera| {
+            c.near = a.near.unwrap_or(0.0);
+            c.far = a.far.unwrap_or(f64::INFINITY);
+            c
+        };
+        let zoom = a.zoom.unwrap_or(1.0);
+        let el = a.elevation.unwrap_or(20.0);
+        let orbit = |az: f64, label: String| {
+            let mut cam = Camera::orbit(center, radius, az, el, zoom, self.projection(30.0));
+            if let Some(up) = a.up {
+                cam.up = DVec3::from_array(up);
+            }
+            ViewJob { label, camera: clip(cam), lights: lights(az, el) }
+        };
+        if let Some(eye) = a.eye {
+            let eye = DVec3::from_array(eye);
+            let target = a.target.map(DVec3::from_array).unwrap_or(center);
+            let mut projection = self.projection(30.0);
+            if let Projection::Orthographic { height } = &mut projection {
+                *height = 2.0 * radius / 0.9 / zoom;
+            }
+            let camera = Camera {
+                eye,
+                target,
+                up: a.up.map(DVec3::from_array).unwrap_or(DVec3::Z),
+                projection,
+                near: 0.0,
+                far: f64::INFINITY,
+            };
+            let d = (target - eye).normalize_or(DVec3::X);
+            let az = d.y.atan2(d.x).to_degrees();
+            let el = d.z.clamp(-1.0, 1.0).asin().to_degrees();
+            return vec![ViewJob { label: "eye".into(), camera: clip(camera), lights: lights(az + 180.0, -el) }];
+        }
+        match self.view {
+            View::Standard => vec![orbit(a.azimuth.unwrap_or(30.0), "standard".into())],
+            View::Orbit => (0..12).map(|i| orbit(i as f64 * 30.0, format!("az{:03}", i * 30))).collect(),
+            View::Inner => {
+                let mut projection = self.projection(60.0);
+                if let Projection::Orthographic { height } = &mut projection {
+                    *height = radius / zoom;
+                }
+                let camera = Camera {
+                    eye: center,
+                    target: center + DVec3::X,
+                    up: a.up.map(DVec3::from_array).unwrap_or(DVec3::Z),
+                    projection,
+                    near: 0.0,
+                    far: f64::INFINITY,
+                };
+                vec![ViewJob { label: "inner".into(), camera: clip(camera), lights: lights(0.0, 0.0) }]
+            }
+        }
+    }
+
+    /// Worker threads asked for.
+    pub fn threads(&self) -> Option<usize> {
+        self.args.threads.map(|t| t as usize)
+    }
+}
+
+/// Runs `f` on a pool of `threads` workers (all cores when `None`).
+pub fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .context("cannot start worker threads")?;
+    Ok(pool.install(f))
+}
+
+/// `path` with `-label` inserted before the extension.
+pub fn labelled_path(path: &Path, label: &str) -> PathBuf {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let ext = path.extension().map(|e| e.to_string_lossy().into_owned()).unwrap_or_else(|| "png".into());
+    path.with_file_name(format!("{stem}-{label}.{ext}"))
+}

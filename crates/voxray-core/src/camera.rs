@@ -1,0 +1,197 @@
+//! Cameras (SPEC §3, §9): perspective and parallel projection, orbit or explicit eye/target/up,
+//! near and far clipping, and the placement of the volume in the scene.
+//!
+//! Invariant: rays are generated in scene space with unit directions, and `t` along a ray is scene
+//! distance from the ray's origin (the eye for perspective, the eye plane for parallel), so sample
+//! positions `t_k = k·Δs` are the same for every method that marches the ray.
+
+use glam::{DMat3, DQuat, DVec3};
+use serde::{Deserialize, Serialize};
+
+/// Projection of a camera.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum Projection {
+    /// Perspective with a vertical field of view in degrees.
+    Perspective {
+        /// Vertical field of view, degrees.
+        fov_y_deg: f64,
+    },
+    /// Parallel projection showing `height` scene units vertically.
+    Orthographic {
+        /// Visible height in scene units.
+        height: f64,
+    },
+}
+
+/// A camera in scene space.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Camera {
+    /// Eye position.
+    pub eye: DVec3,
+    /// Point looked at.
+    pub target: DVec3,
+    /// Up hint (need not be orthogonal to the view direction).
+    pub up: DVec3,
+    /// Projection.
+    pub projection: Projection,
+    /// Near clipping distance along the view direction (≥ 0).
+    pub near: f64,
+    /// Far clipping distance along the view direction.
+    pub far: f64,
+}
+
+/// BENCH.md's orbit direction `o(az, el) = (cos el·cos az, cos el·sin az, sin el)`, degrees.
+pub fn orbit_direction(az_deg: f64, el_deg: f64) -> DVec3 {
+    let (az, el) = (az_deg.to_radians(), el_deg.to_radians());
+    DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin())
+}
+
+/// Fraction of the image height the bounding sphere fills in an orbit view at zoom 1.
+const ORBIT_FILL: f64 = 0.9;
+
+impl Camera {
+    /// An orbit camera around `center`: eye at `center + D·o(az, el)`, up +z, with D chosen so that
+    /// the sphere of `radius` fills 90 % of the image height at `zoom` 1 (BENCH.md:
+    /// `D = R / sin(13.5°)` for a 30° field of view). Larger zoom moves closer.
+    pub fn orbit(center: DVec3, radius: f64, az_deg: f64, el_deg: f64, zoom: f64, projection: Projection) -> Camera {
+        let dir = orbit_direction(az_deg, el_deg);
+        let (distance, projection) = match projection {
+            Projection::Perspective { fov_y_deg } => {
+                let half = (fov_y_deg * 0.5 * ORBIT_FILL).to_radians();
+                (radius / half.sin() / zoom, projection)
+            }
+            Projection::Orthographic { .. } => {
+                (radius * 4.0, Projection::Orthographic { height: 2.0 * radius / ORBIT_FILL / zoom })
+            }
+        };
+        let eye = center + dir * distance;
+        Camera { eye, target: center, up: DVec3::Z, projection, near: 0.0, far: f64::INFINITY }
+    }
+
+    /// Unit view direction.
+    pub fn forward(&self) -> DVec3 {
+        (self.target - self.eye).normalize_or(DVec3::NEG_Z)
+    }
+
+    /// Right and true-up unit vectors of the image plane. A degenerate up hint (parallel to the view)
+    /// falls back to +y, then +x.
+    pub fn basis(&self) -> (DVec3, DVec3) {
+        let f = self.forward();
+        let mut right = f.cross(self.up);
+        if right.length_squared() < 1e-18 {
+            right = f.cross(DVec3::Y);
+            if right.length_squared() < 1e-18 {
+                right = f.cross(DVec3::X);
+            }
+        }
+        let right = right.normalize();
+        (right, right.cross(f))
+    }
+
+    /// The ray through pixel centre `(px + 0.5, py + 0.5)` of a `width × height` image (row 0 at the
+    /// top), with its clipping range `[t_near, t_far]` along it.
+    pub fn ray(&self, px: usize, py: usize, width: usize, height: usize) -> Ray {
+        let f = self.forward();
+        let (right, up) = self.basis();
+        let aspect = width as f64 / height as f64;
+        // Normalised device coordinates in [-1, 1], y up.
+        let sx = ((px as f64 + 0.5) / width as f64) * 2.0 - 1.0;
+        let sy = 1.0 - ((py as f64 + 0.5) / height as f64) * 2.0;
+        let (origin, dir) = match self.projection {
+            Projection::Perspective { fov_y_deg } => {
+                let h = (fov_y_deg.to_radians() * 0.5).tan();
+                let d = f + right * (sx * h * aspect) + up * (sy * h);
+                (self.eye, d.normalize())
+            }
+            Projection::Orthographic { height: vh } => {
+                let o = self.eye + right * (sx * vh * 0.5 * aspect) + up * (sy * vh * 0.5);
+                (o, f)
+            }
+        };
+        // Clipping planes are distances along the view axis; convert to distances along the ray.
+        let cos = dir.dot(f).max(1e-12);
+        Ray { origin, dir, t_near: self.near.max(0.0) / cos, t_far: self.far / cos }
+    }
+}
+
+/// A ray in scene space: `origin + t·dir`, `t ∈ [t_near, t_far]`, `dir` of unit length.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ray {
+    /// Origin.
+    pub origin: DVec3,
+    /// Unit direction.
+    pub dir: DVec3,
+    /// Start of the visible range.
+    pub t_near: f64,
+    /// End of the visible range.
+    pub t_far: f64,
+}
+
+/// Where the volume sits in the scene: scaled and rotated about its world centre, then translated
+/// (the seed program's rotation, scale and translation).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Placement {
+    /// Rotation angles about x, then y, then z, degrees.
+    pub rotate_deg: [f64; 3],
+    /// Uniform scale.
+    pub scale: f64,
+    /// Translation in scene units.
+    pub translate: [f64; 3],
+}
+
+impl Default for Placement {
+    fn default() -> Self {
+        Placement { rotate_deg: [0.0; 3], scale: 1.0, translate: [0.0; 3] }
+    }
+}
+
+impl Placement {
+    /// Rotation matrix (x first, then y, then z).
+    pub fn rotation(&self) -> DMat3 {
+        let [x, y, z] = self.rotate_deg.map(f64::to_radians);
+        DMat3::from_quat(DQuat::from_rotation_z(z) * DQuat::from_rotation_y(y) * DQuat::from_rotation_x(x))
+    }
+    /// Linear part and offset of `scene_from_world`, pivoting about `center_in_world`.
+    pub fn scene_from_world(&self, center_in_world: DVec3) -> (DMat3, DVec3) {
+        let m = self.rotation() * self.scale;
+        let t = center_in_world + DVec3::from_array(self.translate) - m * center_in_world;
+        (m, t)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn orbit_fills_ninety_percent() {
+        let cam = Camera::orbit(DVec3::ZERO, 10.0, 30.0, 20.0, 1.0, Projection::Perspective { fov_y_deg: 30.0 });
+        let d = cam.eye.length();
+        assert!((d - 10.0 / 13.5f64.to_radians().sin()).abs() < 1e-9);
+        // The top pixel row looks 15° above the axis; the sphere spans asin(R/D) = 13.5°.
+        let r = cam.ray(0, 0, 1, 1000);
+        let ang = r.dir.angle_between(cam.forward()).to_degrees();
+        assert!((ang - 15.0).abs() < 0.05, "{ang}");
+    }
+
+    #[test]
+    fn clipping_is_along_the_view_axis() {
+        let mut cam = Camera::orbit(DVec3::ZERO, 1.0, 0.0, 0.0, 1.0, Projection::Perspective { fov_y_deg: 60.0 });
+        cam.near = 2.0;
+        let r = cam.ray(0, 0, 10, 10);
+        assert!((r.t_near * r.dir.dot(cam.forward()) - 2.0).abs() < 1e-9);
+        let up = cam.basis().1;
+        assert!(up.z > 0.99);
+    }
+
+    #[test]
+    fn placement_pivots_about_the_centre() {
+        let p = Placement { rotate_deg: [0.0, 0.0, 90.0], scale: 2.0, translate: [1.0, 0.0, 0.0] };
+        let c = DVec3::new(5.0, 5.0, 5.0);
+        let (m, t) = p.scene_from_world(c);
+        assert!(((m * c + t) - (c + DVec3::X)).length() < 1e-12);
+        let q = m * (c + DVec3::X) + t;
+        assert!((q - (c + DVec3::X + DVec3::Y * 2.0)).length() < 1e-12);
+    }
+}

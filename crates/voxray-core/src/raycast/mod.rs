@@ -1,0 +1,232 @@
+//! The ray caster (SPEC §1, §3): a prepared [`Scene`] and a [`Camera`] give a [`Frame`].
+//!
+//! Rays are cast per pixel, grouped in square tiles that `rayon` spreads over threads. Each pixel is
+//! computed alone from immutable inputs, so the image is bit-identical for any thread count; the
+//! statistics are integer sums and equally deterministic.
+
+mod march;
+pub mod sample;
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use glam::{DMat3, DVec3, Mat3};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{Camera, Placement};
+use crate::image::{Image, luminance};
+use crate::shade::{Light, Material, Shader};
+use crate::transfer::OpacityVolume;
+use crate::volume::Geometry;
+pub use sample::Interpolation;
+
+/// Settings of one render (SPEC §1).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RenderSettings {
+    /// Sample distance Δs in voxels (default 0.5, the seed's `subSampleNums = 2`).
+    pub step: f64,
+    /// Reference distance Δs₀ in voxels for which the transfer function's opacity is given (1).
+    pub reference_step: f64,
+    /// Early ray termination at this accumulated opacity; 1.0 or more disables it (default 0.95).
+    pub early_termination: f64,
+    /// Background colour, composited behind.
+    pub background: [f64; 3],
+    /// Gray-scale output (Rec. 709 luminance) instead of RGB.
+    pub gray: bool,
+    /// Reconstruction filter.
+    pub interpolation: Interpolation,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        RenderSettings {
+            step: 0.5,
+            reference_step: 1.0,
+            early_termination: 0.95,
+            background: [0.0; 3],
+            gray: false,
+            interpolation: Interpolation::Trilinear,
+        }
+    }
+}
+
+/// What a render did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Stats {
+    /// Rays cast (one per pixel).
+    pub rays: u64,
+    /// Rays that met the volume's box.
+    pub rays_hit: u64,
+    /// Opacity resamplings (SPEC: one trilinear interpolation, with or without a gradient).
+    pub samples: u64,
+    /// Samples of non-zero opacity, which were shaded.
+    pub shaded: u64,
+    /// Rays stopped by early termination.
+    pub terminated: u64,
+    /// Wall-clock time of the render, milliseconds.
+    pub time_ms: f64,
+}
+
+impl Stats {
+    /// Samples per ray that met the volume.
+    pub fn samples_per_ray(&self) -> f64 {
+        self.samples as f64 / self.rays_hit.max(1) as f64
+    }
+    fn add(&mut self, o: &Stats) {
+        self.rays += o.rays;
+        self.rays_hit += o.rays_hit;
+        self.samples += o.samples;
+        self.shaded += o.shaded;
+        self.terminated += o.terminated;
+    }
+}
+
+/// A rendered image and its statistics.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    /// The image.
+    pub image: Image,
+    /// The statistics.
+    pub stats: Stats,
+}
+
+/// Everything a render needs besides the camera, prepared once: the classified volume, where it sits
+/// in the scene, lights, material and settings. Immutable and shared by all threads.
+pub struct Scene<'a> {
+    opacity: &'a OpacityVolume,
+    /// Linear part and offset of `index_from_scene`.
+    index_from_scene: (DMat3, DVec3),
+    /// Transposed linear part: turns an index-space gradient into a scene-space one.
+    gradient_to_scene: Mat3,
+    /// Scene length of one voxel (the shortest voxel edge, scaled by the placement).
+    voxel_length: f64,
+    center_in_scene: DVec3,
+    radius_in_scene: f64,
+    shader: Shader,
+    settings: RenderSettings,
+}
+
+impl<'a> Scene<'a> {
+    /// Prepares a scene. `geometry` places `opacity`'s voxels in the world; `placement` places the
+    /// world in the scene.
+    pub fn new(
+        opacity: &'a OpacityVolume,
+        geometry: &Geometry,
+        placement: &Placement,
+        lights: &[Light],
+        material: &Material,
+        settings: RenderSettings,
+    ) -> Scene<'a> {
+        assert_eq!(opacity.dims(), geometry.dims, "opacity volume and geometry disagree on dims");
+        let world_from_index = geometry.world_from_index;
+        let extent =
+            DVec3::new((geometry.dims[0] - 1) as f64, (geometry.dims[1] - 1) as f64, (geometry.dims[2] - 1) as f64);
+        let center_in_world = geometry.origin + world_from_index * (extent * 0.5);
+        let (scene_from_world, scene_offset) = placement.scene_from_world(center_in_world);
+        // scene = S·(origin + W·index) + s  ⇒  index = (S·W)⁻¹ · (scene − S·origin − s)
+        let scene_from_index: DMat3 = scene_from_world * world_from_index;
+        let index_from_scene = scene_from_index.inverse();
+        let offset = -(index_from_scene * (scene_from_world * geometry.origin + scene_offset));
+        let center_in_scene = scene_from_world * center_in_world + scene_offset;
+        let radius_in_scene = (0..8)
+            .map(|k| {
+                let c = DVec3::new(
+                    if k & 1 != 0 { extent.x } else { 0.0 },
+                    if k & 2 != 0 { extent.y } else { 0.0 },
+                    if k & 4 != 0 { extent.z } else { 0.0 },
+                );
+                (scene_from_index * c + (scene_from_world * geometry.origin + scene_offset)).distance(center_in_scene)
+            })
+            .fold(0.0, f64::max);
+        let m = index_from_scene.as_mat3();
+        Scene {
+            opacity,
+            index_from_scene: (index_from_scene, offset),
+            gradient_to_scene: m.transpose(),
+            voxel_length: geometry.voxel_length() * placement.scale.abs(),
+            center_in_scene,
+            radius_in_scene,
+            shader: Shader::new(lights, material, center_in_scene),
+            settings,
+        }
+    }
+
+    /// Centre of the volume's box in the scene.
+    pub fn center(&self) -> DVec3 {
+        self.center_in_scene
+    }
+    /// Radius of the sphere around [`Scene::center`] that holds the volume's box.
+    pub fn radius(&self) -> f64 {
+        self.radius_in_scene
+    }
+    /// The settings.
+    pub fn settings(&self) -> &RenderSettings {
+        &self.settings
+    }
+    /// Scene distance between samples.
+    pub fn step_length(&self) -> f64 {
+        self.settings.step * self.voxel_length
+    }
+}
+
+/// Edge of the square pixel tiles handed to threads.
+const TILE: usize = 16;
+
+/// Renders `scene` seen by `camera` into a `width × height` image.
+pub fn render(scene: &Scene, camera: &Camera, width: usize, height: usize) -> Frame {
+    render_with_progress(scene, camera, width, height, &|_, _| {})
+}
+
+/// [`render`], calling `progress(tiles_done, tiles_total)` as tiles finish (from any thread).
+pub fn render_with_progress(
+    scene: &Scene,
+    camera: &Camera,
+    width: usize,
+    height: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Frame {
+    let start = Instant::now();
+    let tiles_x = width.div_ceil(TILE);
+    let tiles_y = height.div_ceil(TILE);
+    let total = tiles_x * tiles_y;
+    let done = AtomicUsize::new(0);
+    let kernel = march::Kernel::new(scene);
+    let tiles: Vec<(Vec<[f32; 4]>, Stats)> = (0..total)
+        .into_par_iter()
+        .map(|t| {
+            let (x0, y0) = ((t % tiles_x) * TILE, (t / tiles_x) * TILE);
+            let (x1, y1) = ((x0 + TILE).min(width), (y0 + TILE).min(height));
+            let mut stats = Stats::default();
+            let mut px = Vec::with_capacity((x1 - x0) * (y1 - y0));
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    px.push(kernel.cast(&camera.ray(x, y, width, height), &mut stats));
+                }
+            }
+            progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+            (px, stats)
+        })
+        .collect();
+
+    // Assemble tiles in order.
+    let mut image = Image::new(width, height);
+    let mut stats = Stats::default();
+    for (t, (px, s)) in tiles.iter().enumerate() {
+        let (x0, y0) = ((t % tiles_x) * TILE, (t / tiles_x) * TILE);
+        let w = (x0 + TILE).min(width) - x0;
+        for (r, row) in px.chunks(w).enumerate() {
+            let off = (y0 + r) * width + x0;
+            image.pixels_mut()[off..off + w].copy_from_slice(row);
+        }
+        stats.add(s);
+    }
+    if scene.settings.gray {
+        for p in image.pixels_mut() {
+            let l = luminance(p);
+            *p = [l, l, l, p[3]];
+        }
+    }
+    stats.time_ms = start.elapsed().as_secs_f64() * 1e3;
+    Frame { image, stats }
+}

@@ -1,0 +1,154 @@
+//! Resampling the classified volume (SPEC §3): trilinear (eq. 4.6) or nearest opacity, central-
+//! difference gradients computed on the fly (eqs. 2.32–2.33), and colour.
+//!
+//! Invariant: positions are in index space and clamped to `[0, dims − 1]`, so any finite position
+//! reads inside the arrays; a sample whose 8 corner voxels have opacity 0 is exactly 0.
+
+use glam::Vec3;
+
+use crate::transfer::{OPACITY_ONE, OpacityVolume, VoxelColor};
+
+/// How the volume is reconstructed between voxels.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Interpolation {
+    /// Trilinear interpolation of the 8 surrounding voxels.
+    #[default]
+    Trilinear,
+    /// The nearest voxel (previews).
+    Nearest,
+}
+
+/// The 8 voxels around a position and the weights inside their cell.
+struct Cell {
+    base: usize,
+    dx: usize,
+    dy: usize,
+    dz: usize,
+    f: Vec3,
+}
+
+/// Reads opacity, gradient and colour of one [`OpacityVolume`].
+pub(crate) struct Sampler<'a> {
+    opacity: &'a [u16],
+    color: &'a VoxelColor,
+    dims: [usize; 3],
+    max: Vec3,
+    stride_y: usize,
+    stride_z: usize,
+    interpolation: Interpolation,
+}
+
+impl<'a> Sampler<'a> {
+    pub fn new(volume: &'a OpacityVolume, interpolation: Interpolation) -> Sampler<'a> {
+        let d = volume.dims();
+        Sampler {
+            opacity: volume.opacity(),
+            color: volume.color(),
+            dims: d,
+            max: Vec3::new((d[0] - 1) as f32, (d[1] - 1) as f32, (d[2] - 1) as f32),
+            stride_y: d[0],
+            stride_z: d[0] * d[1],
+            interpolation,
+        }
+    }
+
+    #[inline(always)]
+    fn cell(&self, p: Vec3) -> Cell {
+        let p = p.clamp(Vec3::ZERO, self.max);
+        let i = [p.x as usize, p.y as usize, p.z as usize];
+        let step = |a: usize, n: usize, s: usize| if i[a] + 1 < n { s } else { 0 };
+        Cell {
+            base: i[0] + i[1] * self.stride_y + i[2] * self.stride_z,
+            dx: step(0, self.dims[0], 1),
+            dy: step(1, self.dims[1], self.stride_y),
+            dz: step(2, self.dims[2], self.stride_z),
+            f: p - Vec3::new(i[0] as f32, i[1] as f32, i[2] as f32),
+        }
+    }
+
+    #[inline(always)]
+    fn trilinear(&self, c: &Cell) -> f32 {
+        let o = self.opacity;
+        let v = |k: usize| o[k] as f32;
+        let b = c.base;
+        let x00 = v(b) + c.f.x * (v(b + c.dx) - v(b));
+        let x10 = v(b + c.dy) + c.f.x * (v(b + c.dy + c.dx) - v(b + c.dy));
+        let x01 = v(b + c.dz) + c.f.x * (v(b + c.dz + c.dx) - v(b + c.dz));
+        let x11 = v(b + c.dz + c.dy) + c.f.x * (v(b + c.dz + c.dy + c.dx) - v(b + c.dz + c.dy));
+        let y0 = x00 + c.f.y * (x10 - x00);
+        let y1 = x01 + c.f.y * (x11 - x01);
+        y0 + c.f.z * (y1 - y0)
+    }
+
+    /// Opacity in `[0, 1]` at an index-space position.
+    #[inline]
+    pub fn opacity(&self, p: Vec3) -> f32 {
+        let raw = match self.interpolation {
+            Interpolation::Trilinear => self.trilinear(&self.cell(p)),
+            Interpolation::Nearest => self.opacity[self.nearest(p)] as f32,
+        };
+        raw * (1.0 / OPACITY_ONE)
+    }
+
+    #[inline]
+    fn nearest(&self, p: Vec3) -> usize {
+        let p = (p + Vec3::splat(0.5)).clamp(Vec3::ZERO, self.max);
+        p.x as usize + p.y as usize * self.stride_y + p.z as usize * self.stride_z
+    }
+
+    /// Central-difference gradient of the opacity, in index space (per voxel), taps one voxel
+    /// either side on each axis, clamped at the border.
+    #[inline]
+    pub fn gradient(&self, p: Vec3) -> Vec3 {
+        let g = |e: Vec3| self.opacity(p + e) - self.opacity(p - e);
+        Vec3::new(g(Vec3::X), g(Vec3::Y), g(Vec3::Z)) * 0.5
+    }
+
+    /// Material colour at a position whose interpolated opacity is `alpha`.
+    #[inline]
+    pub fn color(&self, p: Vec3, alpha: f32) -> Vec3 {
+        match self.color {
+            VoxelColor::ByOpacity { semi, opaque } => {
+                let s = Vec3::from_array(*semi);
+                s + (Vec3::from_array(*opaque) - s) * alpha
+            }
+            VoxelColor::PerVoxel(rgb) => {
+                let ch = |k: usize, ch: usize| rgb[k][ch] as f32;
+                let c = self.cell(p);
+                let one = |ch_i: usize| {
+                    let b = c.base;
+                    let lerp = |a: f32, b: f32, t: f32| a + t * (b - a);
+                    let x00 = lerp(ch(b, ch_i), ch(b + c.dx, ch_i), c.f.x);
+                    let x10 = lerp(ch(b + c.dy, ch_i), ch(b + c.dy + c.dx, ch_i), c.f.x);
+                    let x01 = lerp(ch(b + c.dz, ch_i), ch(b + c.dz + c.dx, ch_i), c.f.x);
+                    let x11 = lerp(ch(b + c.dz + c.dy, ch_i), ch(b + c.dz + c.dy + c.dx, ch_i), c.f.x);
+                    lerp(lerp(x00, x10, c.f.y), lerp(x01, x11, c.f.y), c.f.z)
+                };
+                Vec3::new(one(0), one(1), one(2)) * (1.0 / 255.0)
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trilinear_reproduces_a_linear_field() {
+        // opacity = x + 2y + 3z (scaled), exactly representable.
+        let dims = [4, 4, 4];
+        let op: Vec<u16> = (0..64).map(|i| ((i % 4) + 2 * ((i / 4) % 4) + 3 * (i / 16)) as u16 * 1000).collect();
+        let v = OpacityVolume::from_parts(dims, op, VoxelColor::ByOpacity { semi: [0.0; 3], opaque: [1.0; 3] });
+        let s = Sampler::new(&v, Interpolation::Trilinear);
+        let p = Vec3::new(1.25, 2.5, 0.75);
+        let expect = (1.25 + 5.0 + 2.25) * 1000.0 / OPACITY_ONE;
+        assert!((s.opacity(p) - expect).abs() < 1e-6);
+        let g = s.gradient(Vec3::new(1.5, 1.5, 1.5)) * OPACITY_ONE / 1000.0;
+        assert!((g - Vec3::new(1.0, 2.0, 3.0)).length() < 1e-3, "{g}");
+        // Far outside clamps to the border without reading out of bounds.
+        assert!(s.opacity(Vec3::splat(1e9)).is_finite());
+        assert!(s.opacity(Vec3::splat(-1e9)).is_finite());
+    }
+}

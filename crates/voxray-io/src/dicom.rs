@@ -1,0 +1,378 @@
+//! DICOM series reader: a directory of single-frame slices, stacked into one volume.
+//!
+//! Every file with the DICOM magic (`DICM`) is a slice; other files (a CITATION.txt, a DICOMDIR)
+//! are skipped. Slices must share size, orientation, pixel spacing and voxel type, be stored in a
+//! native uncompressed transfer syntax, and lie evenly spaced along one line. They are sorted by
+//! their position along the slice normal (row × column direction cosines).
+//!
+//! Invariant: the volume is in RAS+ world space (DICOM's LPS with x and y negated), its z axis
+//! runs from the first to the last slice in position order, and its voxels are the stored values
+//! with the common RescaleSlope/RescaleIntercept as value scaling — or, when slices disagree on
+//! the rescale, physical `f32` values with identity scaling. Every slice and the stacked volume are
+//! checked against the memory cap before their buffers exist.
+
+use std::path::{Path, PathBuf};
+
+use dicom_core::Tag;
+use dicom_core::value::{PrimitiveValue, Value};
+use dicom_dictionary_std::{tags, uids};
+use dicom_object::file::ReadPreamble;
+use dicom_object::{DefaultDicomObject, FileMetaTable, OpenFileOptions};
+use voxray_core::Volume;
+use voxray_core::volume::{ScalarType, Scalars, ValueScaling};
+
+use crate::common::{Endian, check_size, decode_scalars, read_file, slice_voxels};
+use crate::{ReadError, ReadOptions};
+
+const FORMAT: &str = "DICOM";
+
+/// The native (uncompressed, not deflated) transfer syntaxes and their byte order.
+const NATIVE: [(&str, Endian); 3] = [
+    (uids::IMPLICIT_VR_LITTLE_ENDIAN, Endian::Little),
+    (uids::EXPLICIT_VR_LITTLE_ENDIAN, Endian::Little),
+    ("1.2.840.10008.1.2.2", Endian::Big), // explicit VR big endian (retired, still read)
+];
+
+/// Tolerance on direction cosines and pixel spacings between slices.
+const GEOMETRY_TOLERANCE: f64 = 1e-4;
+
+/// One slice: what stacking needs, and its pixels as little-endian samples.
+struct Slice {
+    path: PathBuf,
+    series: Option<String>,
+    rows: u64,
+    cols: u64,
+    /// (between columns, between rows): the x and y spacing.
+    spacing: [f64; 2],
+    position: [f64; 3],
+    /// Row direction cosines, then column direction cosines.
+    orientation: [f64; 6],
+    ty: ScalarType,
+    scaling: ValueScaling,
+    thickness: Option<f64>,
+    pixels: Vec<u8>,
+}
+
+/// Reads the DICOM series in directory `dir` into a RAS+ volume.
+pub fn read_series(dir: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> {
+    // Read the slices, in name order (the stacking order comes from the positions).
+    let io = |e| ReadError::io(dir, e);
+    let mut paths =
+        std::fs::read_dir(dir).map_err(io)?.map(|e| e.map(|e| e.path())).collect::<Result<Vec<_>, _>>().map_err(io)?;
+    paths.retain(|p| p.is_file());
+    paths.sort();
+    let mut slices = Vec::new();
+    let mut held = 0u128;
+    for p in &paths {
+        if let Some(s) = read_slice(p, opts)? {
+            held += s.pixels.len() as u128;
+            if held > opts.max_bytes as u128 {
+                return Err(ReadError::TooLarge {
+                    path: dir.to_path_buf(),
+                    what: format!("the pixels of {} slices", slices.len() + 1),
+                    bytes: held,
+                    cap: opts.max_bytes,
+                });
+            }
+            slices.push(s);
+        }
+    }
+    let Some(first) = slices.first() else {
+        return Err(ReadError::Series {
+            path: dir.to_path_buf(),
+            what: format!("no DICOM files (files with the `DICM` magic) among the {} files here", paths.len()),
+        });
+    };
+
+    // Slice normal = row × column direction cosines.
+    let o = first.orientation;
+    let (row, col) = ([o[0], o[1], o[2]], [o[3], o[4], o[5]]);
+    let normal = cross(row, col);
+    let len = dot(normal, normal).sqrt();
+    if !(0.5..=1.5).contains(&len) {
+        return Err(ReadError::header(
+            &first.path,
+            FORMAT,
+            format!("ImageOrientationPatient {o:?}: expected two orthogonal unit vectors"),
+        ));
+    }
+    let normal = normal.map(|x| x / len);
+
+    // Every slice must agree with the first.
+    for s in &slices[1..] {
+        let disagree = |what: String| ReadError::Series {
+            path: s.path.clone(),
+            what: format!("{what} (first slice: {})", first.path.display()),
+        };
+        if s.series.is_some() && first.series.is_some() && s.series != first.series {
+            return Err(disagree(format!("SeriesInstanceUID {:?} differs from {:?}", s.series, first.series)));
+        }
+        if (s.rows, s.cols) != (first.rows, first.cols) {
+            return Err(disagree(format!("size {}×{} differs from {}×{}", s.cols, s.rows, first.cols, first.rows)));
+        }
+        if s.orientation.iter().zip(&o).any(|(a, b)| (a - b).abs() > GEOMETRY_TOLERANCE) {
+            return Err(disagree(format!("ImageOrientationPatient {:?} differs from {o:?}", s.orientation)));
+        }
+        if s.spacing.iter().zip(&first.spacing).any(|(a, b)| (a - b).abs() > GEOMETRY_TOLERANCE * b.abs().max(1.0)) {
+            return Err(disagree(format!("PixelSpacing {:?} differs from {:?}", s.spacing, first.spacing)));
+        }
+        if s.ty != first.ty {
+            return Err(disagree(format!("voxel type {} differs from {}", s.ty, first.ty)));
+        }
+    }
+
+    // Sort by position along the normal; the gaps must be even and non-zero.
+    slices.sort_by(|a, b| dot(a.position, normal).total_cmp(&dot(b.position, normal)));
+    let n = slices.len();
+    let first = &slices[0];
+    let last = &slices[n - 1];
+    let (p0, d0) = (first.position, dot(first.position, normal));
+    let (k_col, spacing_z) = if n == 1 {
+        (normal, first.thickness.filter(|t| t.is_finite() && *t > 0.0).unwrap_or(1.0))
+    } else {
+        let mean_gap = (dot(last.position, normal) - d0) / (n - 1) as f64;
+        let tolerance = (0.01 * mean_gap).max(1e-3);
+        let gaps = || {
+            slices.windows(2).map(|w| (dot(w[1].position, normal) - dot(w[0].position, normal), &w[0].path, &w[1].path))
+        };
+        if let Some((_, a, b)) = gaps().find(|(gap, ..)| *gap < tolerance) {
+            let what = format!("same position along the slice normal as {} (duplicate slice?)", a.display());
+            return Err(ReadError::Series { path: b.clone(), what });
+        }
+        if let Some((gap, a, b)) = gaps().find(|(gap, ..)| (gap - mean_gap).abs() > tolerance) {
+            let what = format!(
+                "uneven gap: {gap:.4} mm after {}, but the mean gap is {mean_gap:.4} mm (missing slice?)",
+                a.display()
+            );
+            return Err(ReadError::Series { path: b.clone(), what });
+        }
+        // The stacking step (along the normal, or sheared for a tilted gantry): every slice must lie
+        // on the line from the first slice to the last.
+        let step = [0, 1, 2].map(|a| (last.position[a] - p0[a]) / (n - 1) as f64);
+        for (i, s) in slices.iter().enumerate() {
+            let off = [0, 1, 2].map(|a| s.position[a] - p0[a] - i as f64 * step[a]);
+            let off = dot(off, off).sqrt();
+            if off > tolerance {
+                return Err(ReadError::Series {
+                    path: s.path.clone(),
+                    what: format!("ImagePositionPatient is {off:.4} mm off the line through the other slices"),
+                });
+            }
+        }
+        let len = dot(step, step).sqrt();
+        (step.map(|x| x / len), len)
+    };
+
+    // Stack the pixels, checking the size first.
+    let dims = [first.cols, first.rows, n as u64];
+    let same_scaling = slices.iter().all(|s| s.scaling == first.scaling);
+    let out_ty = if same_scaling { first.ty } else { ScalarType::F32 };
+    check_size(dir, dims, out_ty, opts)?;
+    let (ty, scaling, per_slice) = (first.ty, first.scaling, slices.iter().map(|s| s.scaling).collect::<Vec<_>>());
+    let mut direction_rows = [[0.0; 3]; 3];
+    for (r, dr) in direction_rows.iter_mut().enumerate() {
+        *dr = [row[r], col[r], k_col[r]];
+    }
+    let spacing = [first.spacing[0], first.spacing[1], spacing_z];
+    let mut origin = p0;
+    // LPS → RAS: negate the first two world coordinates.
+    for r in 0..2 {
+        direction_rows[r] = direction_rows[r].map(|x| -x);
+        origin[r] = -origin[r];
+    }
+    let mut bytes = Vec::new();
+    bytes.try_reserve_exact(slices.iter().map(|s| s.pixels.len()).sum()).map_err(|_| ReadError::TooLarge {
+        path: dir.to_path_buf(),
+        what: "the stacked slices".into(),
+        bytes: held,
+        cap: opts.max_bytes,
+    })?;
+    for s in slices {
+        bytes.extend_from_slice(&s.pixels);
+    }
+    let stored = decode_scalars(dir, &bytes, ty, Endian::Little)?;
+    drop(bytes);
+    let (scalars, scaling) = if same_scaling {
+        (stored, scaling)
+    } else {
+        // Slices disagree on the rescale: store physical values.
+        let per_slice_len = (dims[0] * dims[1]) as usize;
+        let mut physical = Vec::with_capacity(stored.len());
+        stored.for_each_f64(|i, x| physical.push(per_slice[i / per_slice_len].apply(x) as f32));
+        (Scalars::F32(physical), ValueScaling::IDENTITY)
+    };
+    let dims = [dims[0] as usize, dims[1] as usize, n];
+    Volume::new(dims, scalars, spacing, origin, direction_rows, scaling)
+        .map_err(|source| ReadError::Volume { path: dir.to_path_buf(), source })
+}
+
+/// Reads one file: `None` when it is not DICOM (or is a DICOMDIR), else its slice.
+fn read_slice(path: &Path, opts: &ReadOptions) -> Result<Option<Slice>, ReadError> {
+    let bytes = read_file(path, opts)?;
+    // Part 10 files: `DICM` after a 128-byte preamble, or at the start without one.
+    let start = match (bytes.get(128..132), bytes.get(..4)) {
+        (Some(b"DICM"), _) => 128,
+        (_, Some(b"DICM")) => 0,
+        _ => return Ok(None),
+    };
+    let body = &bytes[start..];
+    let hdr = |what: String| ReadError::header(path, FORMAT, what);
+
+    // The transfer syntax must be native, so that PixelData holds the samples themselves.
+    let meta = FileMetaTable::from_reader(body).map_err(|e| hdr(format!("file meta group: {e}")))?;
+    if meta.media_storage_sop_class_uid() == uids::MEDIA_STORAGE_DIRECTORY_STORAGE {
+        return Ok(None);
+    }
+    let ts = meta.transfer_syntax();
+    let endian = NATIVE.iter().find(|(uid, _)| *uid == ts).map(|(_, e)| *e).ok_or_else(|| ReadError::Unsupported {
+        path: path.to_path_buf(),
+        format: FORMAT,
+        what: format!(
+            "transfer syntax {ts} is compressed, encapsulated or deflated; voxray reads native uncompressed \
+             DICOM (implicit/explicit VR little endian, explicit VR big endian): convert the series first, \
+             e.g. `gdcmconv --raw IN OUT` or `dcmdjpeg IN OUT`"
+        ),
+    })?;
+    let obj = OpenFileOptions::new()
+        .read_preamble(ReadPreamble::Never)
+        .from_reader(body)
+        .map_err(|e| ReadError::Corrupt { path: path.to_path_buf(), what: format!("data set: {e}") })?;
+
+    // The image attributes.
+    let samples = int(&obj, path, tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?.unwrap_or(1);
+    let frames = int(&obj, path, tags::NUMBER_OF_FRAMES, "NumberOfFrames")?.unwrap_or(1);
+    if samples != 1 || frames != 1 {
+        return Err(ReadError::Unsupported {
+            path: path.to_path_buf(),
+            format: FORMAT,
+            what: format!(
+                "{samples} samples per pixel and {frames} frames; only single-frame grey-scale slices are read"
+            ),
+        });
+    }
+    let required = |tag, name: &str| int(&obj, path, tag, name)?.ok_or_else(|| hdr(format!("missing {name}")));
+    let rows = required(tags::ROWS, "Rows")?;
+    let cols = required(tags::COLUMNS, "Columns")?;
+    let bits = required(tags::BITS_ALLOCATED, "BitsAllocated")?;
+    let signed = int(&obj, path, tags::PIXEL_REPRESENTATION, "PixelRepresentation")?.unwrap_or(0);
+    let ty = match (bits, signed) {
+        (8, 0) => ScalarType::U8,
+        (8, 1) => ScalarType::I8,
+        (16, 0) => ScalarType::U16,
+        (16, 1) => ScalarType::I16,
+        (32, 0) => ScalarType::U32,
+        (32, 1) => ScalarType::I32,
+        _ => {
+            return Err(ReadError::Unsupported {
+                path: path.to_path_buf(),
+                format: FORMAT,
+                what: format!(
+                    "BitsAllocated {bits} with PixelRepresentation {signed}; expected 8, 16 or 32 bits, representation 0 or 1"
+                ),
+            });
+        }
+    };
+    let floats_required = |tag, name: &str, n: usize| {
+        floats(&obj, path, tag, name, n)?.ok_or_else(|| hdr(format!("missing {name} (needed to place the slice)")))
+    };
+    let ps = floats_required(tags::PIXEL_SPACING, "PixelSpacing", 2)?;
+    let position = floats_required(tags::IMAGE_POSITION_PATIENT, "ImagePositionPatient", 3)?;
+    let orientation = floats_required(tags::IMAGE_ORIENTATION_PATIENT, "ImageOrientationPatient", 6)?;
+    let one = |tag, name: &str| Ok::<_, ReadError>(floats(&obj, path, tag, name, 1)?.map(|v| v[0]));
+    let scaling = ValueScaling {
+        slope: one(tags::RESCALE_SLOPE, "RescaleSlope")?.unwrap_or(1.0),
+        intercept: one(tags::RESCALE_INTERCEPT, "RescaleIntercept")?.unwrap_or(0.0),
+    };
+    let thickness = one(tags::SLICE_THICKNESS, "SliceThickness")?;
+    let series = obj
+        .element_opt(tags::SERIES_INSTANCE_UID)
+        .ok()
+        .flatten()
+        .and_then(|e| e.to_str().ok())
+        .map(|s| s.trim_end_matches(['\0', ' ']).to_string());
+
+    // The pixel bytes, as little-endian samples, checked against the cap and the size.
+    let (_, nbytes) = check_size(path, [cols, rows, 1], ty, opts)?;
+    let pixel_data = obj
+        .element_opt(tags::PIXEL_DATA)
+        .map_err(|e| hdr(format!("PixelData: {e}")))?
+        .ok_or_else(|| hdr("missing PixelData".into()))?;
+    let sample = ty.size();
+    let le: Vec<u8> = match pixel_data.value() {
+        // Bytes as stored: swap each sample of big-endian data.
+        Value::Primitive(PrimitiveValue::U8(b)) => {
+            let mut v = slice_voxels(path, b, 0, nbytes)?.to_vec();
+            if endian == Endian::Big {
+                v.chunks_exact_mut(sample).for_each(<[u8]>::reverse);
+            }
+            v
+        }
+        // Words the parser already decoded: re-encoded in file order they are the file's bytes.
+        Value::Primitive(PrimitiveValue::U16(w)) => w.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        Value::Primitive(PrimitiveValue::I16(w)) => w.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        Value::Primitive(PrimitiveValue::U32(w)) => w.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        Value::Primitive(PrimitiveValue::I32(w)) => w.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        Value::PixelSequence(_) => {
+            return Err(ReadError::Unsupported {
+                path: path.to_path_buf(),
+                format: FORMAT,
+                what: "encapsulated PixelData; convert the series to native pixel data (`gdcmconv --raw IN OUT`)"
+                    .into(),
+            });
+        }
+        _ => return Err(hdr("PixelData: expected OB or OW pixel bytes".into())),
+    };
+    let pixels = slice_voxels(path, &le, 0, nbytes)?.to_vec();
+    Ok(Some(Slice {
+        path: path.to_path_buf(),
+        series,
+        rows,
+        cols,
+        spacing: [ps[1], ps[0]],
+        position: [position[0], position[1], position[2]],
+        orientation: [orientation[0], orientation[1], orientation[2], orientation[3], orientation[4], orientation[5]],
+        ty,
+        scaling,
+        thickness,
+        pixels,
+    }))
+}
+
+/// An optional non-negative integer attribute.
+fn int(obj: &DefaultDicomObject, path: &Path, tag: Tag, name: &str) -> Result<Option<u64>, ReadError> {
+    let Some(e) = obj.element_opt(tag).map_err(|e| ReadError::header(path, FORMAT, format!("{name}: {e}")))? else {
+        return Ok(None);
+    };
+    e.to_int::<u64>()
+        .map(Some)
+        .map_err(|e| ReadError::header(path, FORMAT, format!("{name}: expected a non-negative integer ({e})")))
+}
+
+/// An optional attribute of `n` finite numbers.
+fn floats(
+    obj: &DefaultDicomObject,
+    path: &Path,
+    tag: Tag,
+    name: &str,
+    n: usize,
+) -> Result<Option<Vec<f64>>, ReadError> {
+    let Some(e) = obj.element_opt(tag).map_err(|e| ReadError::header(path, FORMAT, format!("{name}: {e}")))? else {
+        return Ok(None);
+    };
+    if matches!(e.value(), Value::Primitive(PrimitiveValue::Empty)) {
+        return Ok(None);
+    }
+    e.to_multi_float64()
+        .ok()
+        .filter(|v| v.len() == n && v.iter().all(|x| x.is_finite()))
+        .map(Some)
+        .ok_or_else(|| ReadError::header(path, FORMAT, format!("{name}: expected {n} finite numbers")))
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}

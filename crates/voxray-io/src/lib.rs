@@ -1,0 +1,99 @@
+//! Reading volumes from the formats CT, MRI and simulation data come in, and writing images.
+//!
+//! Every reader returns a [`voxray_core::Volume`] with dims, scalar type, spacing, origin, direction
+//! matrix and value scaling, or a [`ReadError`] that names the file and what is wrong. Readers never
+//! panic on bad input and never allocate past [`ReadOptions::max_bytes`].
+//!
+//! | format | module |
+//! | --- | --- |
+//! | NIfTI-1/2 `.nii`, `.nii.gz`, `.hdr`/`.img` | [`nifti`] |
+//! | NRRD `.nrrd`, `.nhdr` | [`nrrd`] |
+//! | MetaImage `.mha`, `.mhd` | [`metaimage`] |
+//! | VTK XML ImageData `.vti` | [`vti`] |
+//! | DICOM series (a directory) | [`dicom`] |
+//! | raw voxels and numbered slice series | [`raw`] |
+
+pub mod common;
+pub mod dicom;
+mod error;
+pub mod image_out;
+pub mod metaimage;
+pub mod nifti;
+pub mod nrrd;
+pub mod raw;
+pub mod vti;
+
+use std::path::Path;
+
+pub use common::{Endian, ReadOptions};
+pub use error::ReadError;
+use voxray_core::Volume;
+
+/// The formats voxray reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// NIfTI-1 or NIfTI-2.
+    Nifti,
+    /// NRRD.
+    Nrrd,
+    /// MetaImage.
+    MetaImage,
+    /// VTK XML ImageData.
+    Vti,
+    /// A DICOM series.
+    Dicom,
+    /// Raw voxels described on the command line.
+    Raw,
+}
+
+impl Format {
+    /// Human-readable name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Nifti => "NIfTI",
+            Format::Nrrd => "NRRD",
+            Format::MetaImage => "MetaImage",
+            Format::Vti => "VTK ImageData",
+            Format::Dicom => "DICOM series",
+            Format::Raw => "raw",
+        }
+    }
+
+    /// Guesses the format from a path: a directory is a DICOM series, otherwise the extension
+    /// decides (`.nii.gz` and friends included).
+    pub fn from_path(path: &Path) -> Option<Format> {
+        if path.is_dir() {
+            return Some(Format::Dicom);
+        }
+        let name = path.file_name()?.to_string_lossy().to_ascii_lowercase();
+        let name = name.strip_suffix(".gz").unwrap_or(&name);
+        let ext = name.rsplit_once('.').map(|(_, e)| e)?;
+        match ext {
+            "nii" | "hdr" | "img" => Some(Format::Nifti),
+            "nrrd" | "nhdr" => Some(Format::Nrrd),
+            "mha" | "mhd" => Some(Format::MetaImage),
+            "vti" => Some(Format::Vti),
+            "dcm" => Some(Format::Dicom),
+            _ => None,
+        }
+    }
+}
+
+/// Loads a volume whose format is told by its name (see [`Format::from_path`]).
+///
+/// A single `.dcm` file loads the series in its directory.
+pub fn load(path: &Path, opts: &ReadOptions) -> Result<(Volume, Format), ReadError> {
+    let format = Format::from_path(path).ok_or_else(|| ReadError::UnknownFormat { path: path.to_path_buf() })?;
+    let volume = match format {
+        Format::Nifti => nifti::read(path, opts)?,
+        Format::Nrrd => nrrd::read(path, opts)?,
+        Format::MetaImage => metaimage::read(path, opts)?,
+        Format::Vti => vti::read(path, opts)?,
+        Format::Dicom => {
+            let dir = if path.is_dir() { path } else { path.parent().unwrap_or(Path::new(".")) };
+            dicom::read_series(dir, opts)?
+        }
+        Format::Raw => return Err(ReadError::UnknownFormat { path: path.to_path_buf() }),
+    };
+    Ok((volume, format))
+}
