@@ -195,7 +195,8 @@ pub struct RenderArgs {
     #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
     pub elevation: Option<f64>,
 
-    /// Zoom: 1 fits the volume's bounding sphere to 90 % of the image height. [default: 1]
+    /// Zoom: 1 fits the volume's bounding sphere to 90 % of the image height. [default: 1; 1.5 for the
+    /// phantom]
     #[arg(long, value_parser = parse_positive)]
     pub zoom: Option<f64>,
 

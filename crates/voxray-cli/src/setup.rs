@@ -134,6 +134,8 @@ pub struct Job {
     pub view: View,
     /// Explicit lights (empty: BENCH.md's rule per view).
     pub lights: Vec<Light>,
+    /// Zoom when `--zoom` is not given: the phantom's head fills little of its cube's bounding sphere.
+    default_zoom: f64,
     args: RenderArgs,
 }
 
@@ -224,6 +226,7 @@ impl Job {
             size: args.size.unwrap_or((512, 512)),
             view: input_args.view.unwrap_or(View::Standard),
             lights,
+            default_zoom: if input.is_phantom { 1.5 } else { 1.0 },
             args: args.clone(),
         })
     }
@@ -258,7 +261,7 @@ impl Job {
             c.far = a.far.unwrap_or(f64::INFINITY);
             c
         };
-        let zoom = a.zoom.unwrap_or(1.0);
+        let zoom = a.zoom.unwrap_or(self.default_zoom);
         let el = a.elevation.unwrap_or(20.0);
         let orbit = |az: f64, label: String| {
             let mut cam = Camera::orbit(center, radius, az, el, zoom, self.projection(30.0));

@@ -87,22 +87,20 @@ pub fn shepp_logan(n: usize) -> Volume {
     .unwrap_or_else(|e| unreachable!("the phantom's parts are valid: {e}"))
 }
 
-/// The transfer function the built-in phantom renders with: brain faint, the brighter features
-/// semi-transparent, the skull a light shell. Opacity rises monotonically with the value, so no
-/// edge passes through a thin opacity peak (which would alias into rings).
+/// The transfer function the built-in phantom renders with: brain and ventricles clear, the brighter
+/// features orange, the skull a pale translucent shell. Opacity rises gently with the value: a steep
+/// step would turn the smoothed edges into thin opacity shells, which pre-classification (the seed's
+/// model: classify voxels, then interpolate opacity) renders as terraces along the voxel grid.
 pub fn default_transfer() -> TransferFunction {
     TransferFunction {
         range: ValueRange::Absolute,
-        opacity: OpacityMap::Points {
-            points: vec![[30.0, 0.0], [51.0, 0.01], [66.0, 0.01], [80.0, 0.15], [255.0, 0.3]],
-        },
+        opacity: OpacityMap::Points { points: vec![[45.0, 0.0], [80.0, 0.035], [255.0, 0.08]] },
         color: ColorMap::Points {
             points: vec![
-                [20.0, 0.7, 0.35, 0.3],
-                [55.0, 0.9, 0.55, 0.45],
-                [76.0, 1.0, 0.85, 0.3],
-                [180.0, 0.95, 0.9, 0.8],
-                [255.0, 1.0, 1.0, 0.95],
+                [60.0, 1.0, 0.55, 0.2],
+                [90.0, 1.0, 0.75, 0.3],
+                [160.0, 0.75, 0.85, 0.95],
+                [255.0, 0.85, 0.9, 1.0],
             ],
         },
     }

@@ -1,0 +1,175 @@
+//! The `voxray` binary as a user runs it: render, info and bench, scenes, and the errors bad input
+//! gets.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn voxray(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_voxray")).current_dir(dir).args(args).output().unwrap()
+}
+
+fn ok(dir: &Path, args: &[&str]) -> String {
+    let out = voxray(dir, args);
+    assert!(out.status.success(), "voxray {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Runs a command that must fail cleanly (exit 1, not a panic) and returns its stderr.
+fn fails(dir: &Path, args: &[&str]) -> String {
+    let out = voxray(dir, args);
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "voxray {args:?} should fail with exit 1: {err}");
+    assert!(!err.contains("panicked"), "voxray {args:?} panicked: {err}");
+    err
+}
+
+fn shared_data() -> Option<PathBuf> {
+    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
+    if d.join("MANIFEST.md").exists() {
+        Some(d)
+    } else {
+        eprintln!("skipping: ../shared/data is absent");
+        None
+    }
+}
+
+fn png_size(path: &Path) -> (u32, u32) {
+    let b = std::fs::read(path).unwrap();
+    assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n", "{} is not a PNG", path.display());
+    (u32::from_be_bytes(b[16..20].try_into().unwrap()), u32::from_be_bytes(b[20..24].try_into().unwrap()))
+}
+
+#[test]
+fn render_without_input_draws_the_phantom() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = ok(dir.path(), &["render", "--phantom-size", "48", "--size", "80x60", "--json"]);
+    assert_eq!(png_size(&dir.path().join("voxray.png")), (80, 60));
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(v["dims"], serde_json::json!([48, 48, 48]));
+    let stats = &v["frames"][0]["stats"];
+    assert_eq!(stats["rays"], 80 * 60);
+    assert!(stats["samples"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn output_is_identical_for_any_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let common = ["render", "--phantom-size", "40", "--size", "64"];
+    ok(dir.path(), &[&common[..], &["--threads", "1", "-o", "one.png"]].concat());
+    ok(dir.path(), &[&common[..], &["--threads", "2", "-o", "two.png"]].concat());
+    let a = std::fs::read(dir.path().join("one.png")).unwrap();
+    let b = std::fs::read(dir.path().join("two.png")).unwrap();
+    assert_eq!(a, b);
+}
+
+#[test]
+fn inner_view_from_inside_the_volume_and_orbit_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = ok(dir.path(), &["render", "--phantom-size", "40", "--size", "32", "--view", "inner", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    // Every ray starts inside the volume, so every ray meets it.
+    assert_eq!(v["frames"][0]["stats"]["rays_hit"], 32 * 32);
+    ok(dir.path(), &["render", "--phantom-size", "32", "--size", "16", "--view", "orbit", "-o", "o.png"]);
+    for az in (0..360).step_by(30) {
+        assert!(dir.path().join(format!("o-az{az:03}.png")).exists(), "missing az {az}");
+    }
+}
+
+#[test]
+fn transfer_function_from_json_and_ramp_and_gray() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("tf.json"),
+        r#"{"opacity": {"kind": "ramp", "lth": 40, "hth": 120, "high_op": 0.3},
+            "color": {"kind": "by-opacity", "semi": [0.9, 0.5, 0.3], "opaque": [1, 1, 1]}}"#,
+    )
+    .unwrap();
+    ok(dir.path(), &["render", "--phantom-size", "32", "--size", "24", "--tf", "tf.json", "-o", "a.png"]);
+    ok(
+        dir.path(),
+        &["render", "--phantom-size", "32", "--size", "24", "--ramp", "40,120,0.3", "--gray", "-o", "b.png"],
+    );
+    let b = std::fs::read(dir.path().join("b.png")).unwrap();
+    assert_eq!(b[25], 0, "gray output must be a gray-scale PNG (colour type 0)");
+}
+
+#[test]
+fn bench_json_has_the_stable_fields() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = ok(dir.path(), &["bench", "--phantom-size", "32", "--size", "32", "--frames", "3", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    for key in ["scene", "size", "method", "frames", "ms_median", "ms_min", "ms_max", "samples", "threads"] {
+        assert!(v.get(key).is_some(), "bench --json lacks '{key}': {out}");
+    }
+    assert_eq!(v["frames"], 3);
+    assert_eq!(v["method"], "reference");
+    assert!(v["ms_min"].as_f64().unwrap() <= v["ms_median"].as_f64().unwrap());
+    assert!(v["ms_median"].as_f64().unwrap() <= v["ms_max"].as_f64().unwrap());
+}
+
+#[test]
+fn scenes_render_from_the_shared_data() {
+    let Some(data) = shared_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let d = data.to_str().unwrap();
+    for scene in ["E-semi", "A-opaque"] {
+        let out =
+            ok(dir.path(), &["bench", "--scene", scene, "--data-dir", d, "--size", "48", "--frames", "1", "--json"]);
+        let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+        assert_eq!(v["scene"], scene);
+        assert!(v["samples"].as_u64().unwrap() > 0);
+    }
+    let info = ok(dir.path(), &["info", &format!("{d}/mri/FLAIR.nrrd")]);
+    assert!(info.contains("124 × 160 × 140"), "{info}");
+    let info = ok(
+        dir.path(),
+        &[
+            "info",
+            &format!("{d}/vtk/headsq/quarter.%d"),
+            "--raw-dims",
+            "64,64,93",
+            "--raw-type",
+            "u16",
+            "--raw-series",
+            "1,93",
+            "--raw-spacing",
+            "3.2,3.2,1.5",
+            "--json",
+        ],
+    );
+    let v: serde_json::Value = serde_json::from_str(&info).unwrap();
+    assert_eq!(v["stored_range"], serde_json::json!([0.0, 3926.0]));
+}
+
+#[test]
+fn bad_input_gets_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    assert!(fails(p, &["render", "missing.nii.gz"]).contains("missing.nii.gz"));
+    assert!(fails(p, &["render", "--preset", "bone"]).contains("ct-bone"));
+    assert!(fails(p, &["render", "--scene", "X"]).contains("E-semi"));
+    std::fs::write(p.join("bad.json"), "{\"opacity\": 3}").unwrap();
+    assert!(fails(p, &["render", "--tf", "bad.json"]).contains("bad.json"));
+    std::fs::write(p.join("trunc.nii"), [0u8; 100]).unwrap();
+    assert!(fails(p, &["info", "trunc.nii"]).contains("trunc.nii"));
+    std::fs::write(p.join("x.unknown"), [0u8; 10]).unwrap();
+    assert!(fails(p, &["info", "x.unknown"]).contains("unknown volume format"));
+    // Option errors come from the parser, with exit code 2 and the reason.
+    let out = voxray(p, &["render", "--size", "0"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("between 1 and 16384"));
+    assert!(fails(p, &["bench", "--method", "magic"]).contains("reference"));
+    assert!(fails(p, &["render", "--near", "5", "--far", "2"]).contains("--near"));
+    assert!(fails(p, &["render", "--light", "spot:1,2,3"]).contains("dir, point"));
+}
+
+#[test]
+fn help_explains_options_with_defaults() {
+    let dir = tempfile::tempdir().unwrap();
+    let help = ok(dir.path(), &["render", "--help"]);
+    for needle in ["--early-termination", "[default: 0.95]", "--step", "[default: 0.5]", "--scene", "--view"] {
+        assert!(help.contains(needle), "render --help lacks '{needle}'");
+    }
+}
