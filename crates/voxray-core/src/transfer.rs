@@ -398,49 +398,37 @@ pub fn classify(volume: &Volume, tf: &TransferFunction) -> OpacityVolume {
     // A lookup table over the stored values pays for integer types with a small range.
     let (slo, shi) = volume.scalars().min_max().unwrap_or((0.0, 0.0));
     let int_lut = !volume.scalar_type().is_float() && shi - slo < 65536.0;
-    let n = volume.len();
-    let mut opacity = vec![0u16; n];
-    let mut colors = if per_voxel { vec![[0u8; 4]; n] } else { Vec::new() };
-    const CHUNK: usize = 1 << 16;
-    if int_lut {
+    let s = volume.scalars();
+    let (opacity, colors) = if int_lut {
         let base = slo as i64;
         let len = (shi - slo) as usize + 1;
         let op_lut: Vec<u16> = (0..len).map(|k| opacity_of((base + k as i64) as f64)).collect();
         let col_lut: Vec<[u8; 4]> =
             if per_voxel { (0..len).map(|k| color_of((base + k as i64) as f64)).collect() } else { Vec::new() };
-        let s = volume.scalars();
-        opacity.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
-            for (j, o) in out.iter_mut().enumerate() {
-                *o = op_lut[(s.get_f64(c * CHUNK + j) as i64 - base) as usize];
-            }
-        });
-        if per_voxel {
-            colors.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
-                for (j, o) in out.iter_mut().enumerate() {
-                    *o = col_lut[(s.get_f64(c * CHUNK + j) as i64 - base) as usize];
-                }
-            });
-        }
+        let slot = |i: usize| (s.get_f64(i) as i64 - base) as usize;
+        let colors = if per_voxel { par_map(s.len(), |i| col_lut[slot(i)]) } else { Vec::new() };
+        (par_map(s.len(), |i| op_lut[slot(i)]), colors)
     } else {
-        let s = volume.scalars();
-        opacity.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
-            for (j, o) in out.iter_mut().enumerate() {
-                *o = opacity_of(s.get_f64(c * CHUNK + j));
-            }
-        });
-        if per_voxel {
-            colors.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
-                for (j, o) in out.iter_mut().enumerate() {
-                    *o = color_of(s.get_f64(c * CHUNK + j));
-                }
-            });
-        }
-    }
+        let colors = if per_voxel { par_map(s.len(), |i| color_of(s.get_f64(i))) } else { Vec::new() };
+        (par_map(s.len(), |i| opacity_of(s.get_f64(i))), colors)
+    };
     let color = match r.color {
         ResolvedColor::ByOpacity { semi, opaque } => VoxelColor::ByOpacity { semi, opaque },
         ResolvedColor::Points(_) => VoxelColor::PerVoxel(colors),
     };
     OpacityVolume { dims: volume.dims(), opacity, color }
+}
+
+/// `f(0), f(1), …, f(n − 1)`, computed in parallel chunks.
+fn par_map<T: Send + Copy + Default>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    const CHUNK: usize = 1 << 16;
+    let mut out = vec![T::default(); n];
+    out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, chunk)| {
+        for (j, o) in chunk.iter_mut().enumerate() {
+            *o = f(c * CHUNK + j);
+        }
+    });
+    out
 }
 
 /// Quantises one opacity the way [`classify`] does (for tests and procedural volumes).

@@ -257,3 +257,34 @@ fn image_is_identical_for_any_thread_count() {
     }
     assert!(frames[0].stats.shaded > 0);
 }
+
+#[test]
+fn placing_the_volume_in_the_scene_moves_what_the_camera_sees() {
+    let v = sampled([41, 33, 25], [1.0, 1.5, 2.0], IDENTITY_ROWS);
+    let o = classify(&v, &TransferFunction::ramp(200.0, 900.0, 0.3));
+    let frame = |placement: &Placement, az: f64| {
+        let scene = Scene::new(
+            &o,
+            &v.geometry(),
+            placement,
+            &[light_for(az, 20.0)],
+            &Material::default(),
+            RenderSettings::default(),
+        );
+        let cam = Camera::orbit(scene.center(), 40.0, az, 20.0, 1.0, Projection::Perspective { fov_y_deg: 30.0 });
+        render(&scene, &cam, 64, 64).image
+    };
+    // A volume turned 90° about z, seen from az 30°, is the unturned volume seen from az −60°.
+    let turned = Placement { rotate_deg: [0.0, 0.0, 90.0], ..Placement::default() };
+    let max = max_abs_difference(&frame(&turned, 30.0), &frame(&Placement::default(), -60.0));
+    assert!(max < 2e-3, "rotation: max difference {max}");
+    // Scaling by 2 about the centre doubles the silhouette; translating moves the centre.
+    let big = Placement { scale: 2.0, ..Placement::default() };
+    let scene = Scene::new(&o, &v.geometry(), &big, &[], &Material::default(), RenderSettings::default());
+    let plain =
+        Scene::new(&o, &v.geometry(), &Placement::default(), &[], &Material::default(), RenderSettings::default());
+    assert!((scene.radius() - 2.0 * plain.radius()).abs() < 1e-9);
+    let moved = Placement { translate: [5.0, -3.0, 1.0], ..Placement::default() };
+    let scene = Scene::new(&o, &v.geometry(), &moved, &[], &Material::default(), RenderSettings::default());
+    assert!((scene.center() - plain.center() - DVec3::new(5.0, -3.0, 1.0)).length() < 1e-9);
+}
