@@ -282,6 +282,26 @@ pub struct RenderArgs {
     #[arg(long)]
     pub nearest: bool,
 
+    /// Rendering method: reference (every sample), old (space leaping + early termination), new
+    /// (+ coherence: segment ends only, error-bounded by --edc-bound). [default: new]
+    #[arg(long, value_name = "METHOD")]
+    pub method: Option<String>,
+
+    /// EDC encoder for --method new: taylor (fast, the default), brute (exhaustive; slow), dir26
+    /// (26 directions only; may miss thin structures). [default: taylor]
+    #[arg(long, value_name = "ENCODER")]
+    pub encoder: Option<String>,
+
+    /// EDC error bound: allowed linearisation error of opacity along a coherent segment (eq. 4.1).
+    /// [default: 0.015]
+    #[arg(long, value_name = "ERR", value_parser = parse_positive)]
+    pub edc_bound: Option<f64>,
+
+    /// How coherent segments are composited: loop (sub-samples, the default) or integrate (closed
+    /// form, constant time per segment). [default: loop]
+    #[arg(long, value_name = "MODE")]
+    pub segments: Option<String>,
+
     /// Worker threads. [default: all cores]
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..=1024))]
     pub threads: Option<u16>,

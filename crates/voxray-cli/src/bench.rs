@@ -3,18 +3,14 @@
 //! The `--json` output (one object per measurement) is read by later tools and the peer scripts in
 //! `bench/peers/`; its field names are stable.
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use clap::Args;
 use serde_json::json;
 use voxray_core::raycast;
-use voxray_core::transfer::classify;
 
 use crate::args::{InputArgs, RenderArgs};
 use crate::progress::Progress;
 use crate::setup::{self, Job};
-
-/// Rendering methods `--method` knows.
-pub const METHODS: &[&str] = &["reference"];
 
 /// Options of `voxray bench`.
 #[derive(Args, Debug)]
@@ -23,9 +19,6 @@ pub struct BenchCmd {
     input: InputArgs,
     #[command(flatten)]
     render: RenderArgs,
-    /// Rendering method: reference (every sample, early termination as set).
-    #[arg(long, default_value = "reference")]
-    method: String,
     /// Timed frames after one warm-up frame (an orbit cycles through its 12 views).
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=100_000))]
     frames: u32,
@@ -42,25 +35,22 @@ fn median(v: &mut [f64]) -> f64 {
 
 /// Runs `voxray bench`.
 pub fn run(cmd: BenchCmd) -> Result<()> {
-    if !METHODS.contains(&cmd.method.as_str()) {
-        bail!("unknown method '{}'; must be one of: {}", cmd.method, METHODS.join(", "));
-    }
     let scene_def = setup::bench_scene(&cmd.input)?;
     let input = setup::load_input(&cmd.input, scene_def)?;
     let job = Job::new(&cmd.render, &cmd.input, scene_def, &input)?;
     let (w, h) = job.size;
     setup::with_threads(job.threads(), || -> Result<()> {
-        let t = std::time::Instant::now();
-        let opacity = classify(&input.volume, &job.tf);
-        let classify_ms = t.elapsed().as_secs_f64() * 1e3;
-        let probe = job.scene(&input.volume, &opacity, &[]);
+        let prep = job.prepare(&input.volume);
+        let probe = job.scene(&input.volume, &prep.opacity, None, &[]);
         let views = job.views(probe.center(), probe.radius());
-        let scenes: Vec<_> = views.iter().map(|v| job.scene(&input.volume, &opacity, &v.lights)).collect();
+        let scenes: Vec<_> =
+            views.iter().map(|v| job.scene(&input.volume, &prep.opacity, prep.coding.as_ref(), &v.lights)).collect();
         let frames = cmd.frames as usize;
         let bar = Progress::new(frames as u64 + 1, "bench");
         let mut times = Vec::with_capacity(frames);
         let mut samples = Vec::with_capacity(frames);
         let mut rays = 0;
+        let mut fetches = 0.0;
         for i in 0..=frames {
             // Frame 0 is the warm-up; an orbit starts its timed frames at az 0°.
             let k = if i == 0 { 0 } else { (i - 1) % views.len() };
@@ -69,6 +59,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 times.push(f.stats.time_ms);
                 samples.push(f.stats.samples);
                 rays = f.stats.rays_hit;
+                fetches = f.stats.fetches as f64;
             }
             bar.set(i as u64 + 1);
         }
@@ -81,19 +72,23 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         let threads = rayon::current_num_threads();
         if cmd.json {
             let o = json!({
-                "scene": name, "view": view, "size": w, "width": w, "height": h, "method": cmd.method,
+                "scene": name, "view": view, "size": w, "width": w, "height": h, "method": job.settings.method.name(),
                 "frames": frames, "ms_median": med, "ms_min": min, "ms_max": max,
                 "samples": mean_samples.round() as u64, "samples_per_ray": mean_samples / rays.max(1) as f64,
-                "threads": threads, "classify_ms": classify_ms, "ms_all": times,
+                "threads": threads, "classify_ms": prep.classify_ms, "encode_ms": prep.encode_ms,
+                "avg_coherence_distance": prep.coding.as_ref().map(|c| c.stats().avg_coherence),
+                "fetches_per_ray": fetches / rays.max(1) as f64, "ms_all": times,
             });
             println!("{o}");
         } else {
             println!(
                 "{name} {view} {w}×{h} {}: median {med:.1} ms/frame (min {min:.1}, max {max:.1}) over {frames} frames, \
-                 {:.0} samples/frame ({:.1}/ray), {threads} threads; classify {classify_ms:.1} ms",
-                cmd.method,
+                 {:.0} samples/frame ({:.1}/ray), {threads} threads; classify {:.1} ms, encode {:.1} ms",
+                job.settings.method.name(),
                 mean_samples,
-                mean_samples / rays.max(1) as f64
+                mean_samples / rays.max(1) as f64,
+                prep.classify_ms,
+                prep.encode_ms
             );
         }
         Ok(())

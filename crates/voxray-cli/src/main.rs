@@ -5,6 +5,7 @@
 
 mod args;
 mod bench;
+mod compare;
 mod info;
 mod progress;
 mod render;
@@ -37,6 +38,8 @@ enum Command {
     Info(info::InfoCmd),
     /// Time repeated renders of a scene: median, min and max ms/frame.
     Bench(bench::BenchCmd),
+    /// Render one scene with two methods; write both images and the error image; print speedups.
+    Compare(compare::CompareCmd),
 }
 
 fn main() -> std::process::ExitCode {
@@ -45,6 +48,7 @@ fn main() -> std::process::ExitCode {
         Command::Render(c) => render::run(c),
         Command::Info(c) => info::run(c),
         Command::Bench(c) => bench::run(c),
+        Command::Compare(c) => compare::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

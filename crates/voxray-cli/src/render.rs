@@ -1,13 +1,11 @@
 //! `voxray render`: classify, render one view or an orbit, write PNGs, report statistics.
 
 use std::path::PathBuf;
-use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Args;
 use serde_json::json;
 use voxray_core::raycast;
-use voxray_core::transfer::classify;
 
 use crate::args::{InputArgs, RenderArgs};
 use crate::progress::Progress;
@@ -38,15 +36,14 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
     let job = Job::new(&cmd.render, &cmd.input, scene_def, &input)?;
     let (w, h) = job.size;
     setup::with_threads(job.threads(), || -> Result<()> {
-        let t = Instant::now();
-        let opacity = classify(&input.volume, &job.tf);
-        let classify_ms = t.elapsed().as_secs_f64() * 1e3;
+        let prep = job.prepare(&input.volume);
+        let (opacity, classify_ms) = (&prep.opacity, prep.classify_ms);
         // Cameras need the volume's place in the scene, which does not depend on the lights.
-        let probe = job.scene(&input.volume, &opacity, &[]);
+        let probe = job.scene(&input.volume, opacity, None, &[]);
         let views = job.views(probe.center(), probe.radius());
         let mut frames = Vec::new();
         for v in &views {
-            let scene = job.scene(&input.volume, &opacity, &v.lights);
+            let scene = job.scene(&input.volume, opacity, prep.coding.as_ref(), &v.lights);
             let bar = Progress::new(1, &v.label);
             let frame = raycast::render_with_progress(&scene, &v.camera, w, h, &|d, n| bar.update(d, n));
             bar.finish();
@@ -65,30 +62,45 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
             let out = json!({
                 "input": input.label, "format": input.format, "dims": d,
                 "scalar_type": input.volume.scalar_type().name(),
-                "size": [w, h], "method": "reference", "threads": threads,
-                "classify_ms": classify_ms, "occupancy": opacity.occupancy(), "frames": fr,
+                "size": [w, h], "method": job.settings.method.name(), "threads": threads,
+                "classify_ms": classify_ms, "encode_ms": prep.encode_ms,
+                "encoding": prep.coding.as_ref().map(|c| c.stats()),
+                "occupancy": opacity.occupancy(), "frames": fr,
             });
             println!("{}", serde_json::to_string_pretty(&out)?);
         } else if cmd.stats {
             let d = input.volume.dims();
             println!(
-                "{} ({}, {}×{}×{} {}), {w}×{h}, method reference, {threads} threads",
+                "{} ({}, {}×{}×{} {}), {w}×{h}, method {}, {threads} threads",
                 input.label,
                 input.format,
                 d[0],
                 d[1],
                 d[2],
-                input.volume.scalar_type()
+                input.volume.scalar_type(),
+                job.settings.method.name()
             );
             println!("  classify {classify_ms:9.1} ms   occupancy {:.1} %", opacity.occupancy() * 100.0);
+            if let Some(c) = &prep.coding {
+                println!(
+                    "  encode   {:9.1} ms   encoder {}, bound {}, average coherence distance {:.3}",
+                    prep.encode_ms,
+                    c.encoder().name(),
+                    c.bound(),
+                    c.stats().avg_coherence
+                );
+            }
             for (l, o, s) in &frames {
                 println!(
-                    "  {l:<9}{:9.1} ms   rays {} (hit {})   samples {} ({:.1}/ray)   shaded {}   terminated {}   → {}",
+                    "  {l:<9}{:9.1} ms   rays {} (hit {})   samples {} ({:.1}/ray)   fetches {:.1}/ray   \
+                     segments {}   shaded {}   terminated {}   → {}",
                     s.time_ms,
                     s.rays,
                     s.rays_hit,
                     s.samples,
                     s.samples_per_ray(),
+                    s.fetches_per_ray(),
+                    s.segments,
                     s.shaded,
                     s.terminated,
                     o.display()

@@ -4,8 +4,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
+use voxray_core::accel::{Coding, Encoder};
 use voxray_core::camera::{Camera, Placement, Projection};
-use voxray_core::raycast::{Interpolation, RenderSettings, Scene};
+use voxray_core::raycast::{Interpolation, Method, RenderSettings, Scene, SegmentMode};
 use voxray_core::shade::{Light, Material};
 use voxray_core::transfer::{ColorMap, OPAQUE_COLOR, SEMI_COLOR, TransferFunction};
 use voxray_core::{ScalarType, Volume, phantom};
@@ -118,7 +119,24 @@ pub struct ViewJob {
     pub lights: Vec<Light>,
 }
 
+/// The EDC bound of BENCH.md.
+pub const DEFAULT_EDC_BOUND: f64 = 0.015;
+
+/// Parses a `--method` name.
+pub fn parse_method(s: &str) -> Result<Method> {
+    Method::parse(s).with_context(|| format!("unknown method '{s}'; must be one of: reference, old, new"))
+}
+
+/// Parses an `--encoder` name.
+pub fn parse_encoder(s: &str) -> Result<Encoder> {
+    match Encoder::parse(s) {
+        Some(Encoder::None) | None => bail!("unknown encoder '{s}'; must be one of: taylor, brute, dir26"),
+        Some(e) => Ok(e),
+    }
+}
+
 /// Everything a render needs except the volume.
+#[derive(Clone)]
 pub struct Job {
     /// Transfer function.
     pub tf: TransferFunction,
@@ -134,6 +152,10 @@ pub struct Job {
     pub view: View,
     /// Explicit lights (empty: BENCH.md's rule per view).
     pub lights: Vec<Light>,
+    /// EDC encoder.
+    pub encoder: Encoder,
+    /// EDC error bound.
+    pub edc_bound: f64,
     /// Zoom when `--zoom` is not given: the phantom's head fills little of its cube's bounding sphere.
     default_zoom: f64,
     args: RenderArgs,
@@ -199,7 +221,14 @@ impl Job {
             background: args.background.unwrap_or(defaults.background),
             gray: args.gray,
             interpolation: if args.nearest { Interpolation::Nearest } else { Interpolation::Trilinear },
+            method: parse_method(args.method.as_deref().unwrap_or("new"))?,
+            segments: match args.segments.as_deref().unwrap_or("loop") {
+                "loop" => SegmentMode::Loop,
+                "integrate" => SegmentMode::Integrate,
+                s => bail!("unknown --segments '{s}'; must be one of: loop, integrate"),
+            },
         };
+        let encoder = parse_encoder(args.encoder.as_deref().unwrap_or("taylor"))?;
         let material = Material::default();
         let material = Material {
             ambient: args.ambient.unwrap_or(material.ambient),
@@ -226,19 +255,33 @@ impl Job {
             size: args.size.unwrap_or((512, 512)),
             view: input_args.view.unwrap_or(View::Standard),
             lights,
+            encoder,
+            edc_bound: args.edc_bound.unwrap_or(DEFAULT_EDC_BOUND),
             default_zoom: if input.is_phantom { 1.5 } else { 1.0 },
             args: args.clone(),
         })
     }
 
-    /// Prepares the render scene for a classified volume.
+    /// Prepares the render scene for a classified volume (and its coding array, for `old`/`new`).
     pub fn scene<'a>(
         &self,
         volume: &Volume,
         opacity: &'a voxray_core::transfer::OpacityVolume,
+        coding: Option<&'a Coding>,
         lights: &[Light],
     ) -> Scene<'a> {
-        Scene::new(opacity, &volume.geometry(), &self.placement, lights, &self.material, self.settings)
+        let scene = Scene::new(opacity, &volume.geometry(), &self.placement, lights, &self.material, self.settings);
+        match coding {
+            Some(c) => scene.with_coding(c),
+            None => scene,
+        }
+    }
+
+    /// The same job with another method.
+    pub fn with_method(&self, method: Method) -> Job {
+        let mut j = self.clone();
+        j.settings.method = method;
+        j
     }
 
     fn projection(&self, default_fov: f64) -> Projection {
@@ -314,6 +357,40 @@ impl Job {
     /// Worker threads asked for.
     pub fn threads(&self) -> Option<usize> {
         self.args.threads.map(|t| t as usize)
+    }
+}
+
+/// A classified volume and, for `old` and `new`, its coding array.
+pub struct Prepared {
+    /// The classified volume.
+    pub opacity: voxray_core::transfer::OpacityVolume,
+    /// The coding array (`None` for `reference`).
+    pub coding: Option<Coding>,
+    /// Classification time, ms.
+    pub classify_ms: f64,
+    /// Coding time (distance transforms and EDC), ms.
+    pub encode_ms: f64,
+}
+
+impl Job {
+    /// The encoder a method needs: coherence distances only for `new`.
+    pub fn encoder_for(&self, method: Method) -> Option<Encoder> {
+        match method {
+            Method::Reference => None,
+            Method::Old => Some(Encoder::None),
+            Method::New => Some(self.encoder),
+        }
+    }
+
+    /// Classifies the volume and builds the coding array the job's method needs.
+    pub fn prepare(&self, volume: &Volume) -> Prepared {
+        let t = std::time::Instant::now();
+        let opacity = voxray_core::transfer::classify(volume, &self.tf);
+        let classify_ms = t.elapsed().as_secs_f64() * 1e3;
+        let t = std::time::Instant::now();
+        let coding = self.encoder_for(self.settings.method).map(|e| Coding::build(&opacity, e, self.edc_bound));
+        let encode_ms = if coding.is_some() { t.elapsed().as_secs_f64() * 1e3 } else { 0.0 };
+        Prepared { opacity, coding, classify_ms, encode_ms }
     }
 }
 

@@ -104,7 +104,7 @@ fn bench_json_has_the_stable_fields() {
         assert!(v.get(key).is_some(), "bench --json lacks '{key}': {out}");
     }
     assert_eq!(v["frames"], 3);
-    assert_eq!(v["method"], "reference");
+    assert_eq!(v["method"], "new");
     assert!(v["ms_min"].as_f64().unwrap() <= v["ms_median"].as_f64().unwrap());
     assert!(v["ms_median"].as_f64().unwrap() <= v["ms_max"].as_f64().unwrap());
 }
@@ -160,7 +160,7 @@ fn bad_input_gets_a_clear_error() {
     let out = voxray(p, &["render", "--size", "0"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("between 1 and 16384"));
-    assert!(fails(p, &["bench", "--method", "magic"]).contains("reference"));
+    assert!(fails(p, &["bench", "--method", "magic"]).contains("reference, old, new"));
     assert!(fails(p, &["render", "--near", "5", "--far", "2"]).contains("--near"));
     assert!(fails(p, &["render", "--light", "spot:1,2,3"]).contains("dir, point"));
 }

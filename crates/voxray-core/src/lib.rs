@@ -15,6 +15,7 @@
 //! assert_eq!(frame.stats.rays, 64 * 64);
 //! ```
 
+pub mod accel;
 pub mod camera;
 pub mod image;
 pub mod phantom;

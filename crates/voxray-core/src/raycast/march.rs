@@ -1,15 +1,20 @@
-//! The ray kernel: front-to-back emission–absorption along one ray (SPEC §1, Fig. 4.27).
+//! The ray kernel: front-to-back emission–absorption along one ray (SPEC §1, §6, Fig. 4.27), one
+//! kernel for every method. The coding array's intervals decide what is sampled; this code only
+//! samples, shades and composites.
 //!
 //! Invariant: samples lie at `t_k = k·Δs` from the ray origin, for every integer `k` whose sample
 //! falls inside the volume's box and the clipping range; positions are computed from `k` (never
-//! accumulated), so any method that visits a subset of the same `k` reads the same positions.
+//! accumulated), so any method that visits a subset of the same `k` reads the same positions. With
+//! leaping alone (method `old`), every sample taken is computed exactly as `reference` computes it
+//! and every skipped one has opacity 0, so the two images are bit-identical.
 
 use glam::Vec3;
 
 use super::sample::Sampler;
-use super::{Scene, Stats};
+use super::{Scene, SegmentMode, Stats};
+use crate::accel::intervals::{Interval, Method, Walker};
 use crate::camera::Ray;
-use crate::shade::Shader;
+use crate::shade::{Shader, Shading};
 
 /// `α' = 1 − (1 − α)^(Δs/Δs₀)`: opacity of a sample taken over Δs when the transfer function gives it
 /// for Δs₀ (SPEC §1, eq. 6.21).
@@ -34,12 +39,37 @@ impl OpacityCorrection {
             1.0 - (1.0 - alpha).powf(self.exponent)
         }
     }
+    /// Optical depth of one step at opacity `alpha`: `−ln(1 − α')`.
+    #[inline]
+    fn depth(&self, alpha: f32) -> f32 {
+        -(1.0 - alpha.min(0.999_999)).ln() * self.exponent
+    }
 }
 
-/// One render's kernel state, shared read-only by all threads.
-pub(crate) struct Kernel<'a> {
+/// One resampled point: opacity, and for non-zero opacity its shading and material colour.
+#[derive(Clone, Copy, Debug, Default)]
+struct Sample {
+    alpha: f32,
+    shading: Shading,
+    color: Vec3,
+}
+
+/// Colour and transparency accumulated along a ray.
+struct Accumulator {
+    color: Vec3,
+    transparency: f32,
+}
+
+/// One render's kernel state, shared read-only by all threads. Public so that tests can walk single
+/// rays ([`Kernel::intervals`], [`Kernel::sample_opacity`]).
+pub struct Kernel<'a> {
     sampler: Sampler<'a>,
     shader: &'a Shader,
+    codes: Option<&'a [u8]>,
+    dims: [usize; 3],
+    method: Method,
+    segments: SegmentMode,
+    by_opacity: bool,
     index_from_scene: (glam::DMat3, glam::DVec3),
     gradient_to_scene: glam::Mat3,
     extent: [f64; 3],
@@ -51,12 +81,24 @@ pub(crate) struct Kernel<'a> {
 }
 
 impl<'a> Kernel<'a> {
+    /// The kernel of a prepared scene.
     pub fn new(scene: &'a Scene<'a>) -> Kernel<'a> {
         let d = scene.opacity.dims();
         let s = &scene.settings;
+        let codes = scene.coding.map(|c| c.codes());
+        assert!(
+            codes.is_some() || s.method == Method::Reference,
+            "method {} needs a coding array: Scene::with_coding",
+            s.method.name()
+        );
         Kernel {
             sampler: Sampler::new(scene.opacity, s.interpolation),
             shader: &scene.shader,
+            codes,
+            dims: d,
+            method: s.method,
+            segments: s.segments,
+            by_opacity: matches!(scene.opacity.color(), crate::transfer::VoxelColor::ByOpacity { .. }),
             index_from_scene: scene.index_from_scene,
             gradient_to_scene: scene.gradient_to_scene,
             extent: [(d[0] - 1) as f64, (d[1] - 1) as f64, (d[2] - 1) as f64],
@@ -99,8 +141,99 @@ impl<'a> Kernel<'a> {
         Some((k0 as i64, k1 as i64))
     }
 
+    /// Resamples at `p` (scene position `pos`), shading only where the opacity is non-zero.
+    #[inline]
+    fn sample(&self, p: Vec3, pos: Vec3, view: Vec3, stats: &mut Stats) -> Sample {
+        stats.samples += 1;
+        let alpha = self.sampler.opacity(p);
+        if alpha <= 0.0 {
+            return Sample::default();
+        }
+        stats.shaded += 1;
+        let gradient = self.gradient_to_scene * self.sampler.gradient(p);
+        Sample { alpha, shading: self.shader.shade(gradient, pos, view), color: self.sampler.color(p, alpha) }
+    }
+
+    /// Composites one sample; returns whether the ray is terminated.
+    #[inline]
+    fn composite(&self, acc: &mut Accumulator, alpha: f32, shading: &Shading, color: Vec3) -> bool {
+        let a = self.correction.apply(alpha);
+        let c = shading.diffuse * color + shading.specular;
+        acc.color += c * (acc.transparency * a);
+        acc.transparency *= 1.0 - a;
+        // §3.2.3: early ray termination.
+        1.0 - acc.transparency >= self.termination
+    }
+
+    /// Material colour of a sub-sample of opacity `alpha` at fraction `f` between two ends.
+    #[inline]
+    fn segment_color(&self, s0: &Sample, s1: &Sample, alpha: f32, f: f32) -> Vec3 {
+        if self.by_opacity { self.sampler.color_by_opacity(alpha) } else { s0.color.lerp(s1.color, f) }
+    }
+
+    /// §6, Fig. 4.27: composites the `n` sub-samples of a coherent segment from `s0` to `s1` with
+    /// opacity interpolated linearly and the two ends' shading averaged. Returns whether the ray is
+    /// terminated.
+    fn composite_segment(&self, acc: &mut Accumulator, s0: &Sample, s1: &Sample, n: i64) -> bool {
+        if s0.alpha <= 0.0 && s1.alpha <= 0.0 {
+            return false;
+        }
+        // An end of opacity 0 has no shading (no normal): use the other end's.
+        let shading = match (s0.alpha > 0.0, s1.alpha > 0.0) {
+            (true, true) => Shading {
+                diffuse: (s0.shading.diffuse + s1.shading.diffuse) * 0.5,
+                specular: (s0.shading.specular + s1.shading.specular) * 0.5,
+            },
+            (true, false) => s0.shading,
+            _ => s1.shading,
+        };
+        match self.segments {
+            SegmentMode::Loop => {
+                let inv = 1.0 / n as f32;
+                for j in 0..n {
+                    let f = j as f32 * inv;
+                    let alpha = s0.alpha + (s1.alpha - s0.alpha) * f;
+                    if alpha > 0.0 && self.composite(acc, alpha, &shading, self.segment_color(s0, s1, alpha, f)) {
+                        return true;
+                    }
+                }
+                false
+            }
+            SegmentMode::Integrate => self.integrate_segment(acc, s0, s1, &shading, n),
+        }
+    }
+
+    /// Future direction 1 (§4.7, eqs. 4.19–4.22): the segment in constant time. The loop composites
+    /// sub-samples `j = 0 … n − 1`; here their optical depths `σⱼ = −ln(1 − α'ⱼ)` are taken linear in
+    /// `j` between the ends, so the transparency before sub-sample `j` has the closed form
+    /// `Tⱼ = exp(−jσ₀ − (σ₁ − σ₀)·j(j − 1)/2n)` (eq. 4.20, discrete), the segment's transparency is
+    /// exactly `T_n`, and the emission `Σⱼ Tⱼ·(1 − e^(−σⱼ))·cⱼ` is the integral of that summand over
+    /// `[−½, n − ½]` by Simpson's rule on 4 panels (eq. 4.22).
+    fn integrate_segment(&self, acc: &mut Accumulator, s0: &Sample, s1: &Sample, shading: &Shading, n: i64) -> bool {
+        let nf = n as f32;
+        let (d0, d1) = (self.correction.depth(s0.alpha), self.correction.depth(s1.alpha));
+        let slope = (d1 - d0) / nf;
+        let depth_before = |u: f32| u * d0 + slope * u * (u - 1.0) * 0.5;
+        let term = |u: f32| {
+            let f = u / nf;
+            let alpha = (s0.alpha + (s1.alpha - s0.alpha) * f).max(0.0);
+            let c = shading.diffuse * self.segment_color(s0, s1, alpha, f) + shading.specular;
+            let a = 1.0 - (-(d0 + slope * u).max(0.0)).exp();
+            c * (a * (-depth_before(u)).exp())
+        };
+        const PANELS: usize = 4;
+        let (lo, h) = (-0.5f32, nf / PANELS as f32);
+        let mut sum = term(lo) + term(lo + nf);
+        for i in 1..PANELS {
+            sum += term(lo + i as f32 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
+        }
+        acc.color += sum * (h / 3.0 * acc.transparency);
+        acc.transparency *= (-depth_before(nf)).exp();
+        1.0 - acc.transparency >= self.termination
+    }
+
     /// Casts one ray; returns RGB with the background composited and the accumulated opacity.
-    pub fn cast(&self, ray: &Ray, stats: &mut Stats) -> [f32; 4] {
+    pub(crate) fn cast(&self, ray: &Ray, stats: &mut Stats) -> [f32; 4] {
         stats.rays += 1;
         let (m, b) = self.index_from_scene;
         let origin = m * ray.origin + b;
@@ -116,32 +249,96 @@ impl<'a> Kernel<'a> {
         let d_scene = ray.dir.as_vec3();
         let view = -d_scene;
         let step = self.step as f32;
-
-        let mut color = Vec3::ZERO;
-        let mut transparency = 1.0f32;
-        // §2.4: composite every sample front to back.
-        for k in k0..=k1 {
+        let at = |k: i64| {
             let t = k as f32 * step;
-            let p = o_idx + d_idx * t;
-            let alpha = self.sampler.opacity(p);
-            stats.samples += 1;
-            if alpha <= 0.0 {
-                continue;
-            }
-            stats.shaded += 1;
-            let a = self.correction.apply(alpha);
-            let gradient = self.gradient_to_scene * self.sampler.gradient(p);
-            let shading = self.shader.shade(gradient, o_scene + d_scene * t, view);
-            let c = shading.diffuse * self.sampler.color(p, alpha) + shading.specular;
-            color += c * (transparency * a);
-            transparency *= 1.0 - a;
-            // §3.2.3: early ray termination.
-            if 1.0 - transparency >= self.termination {
+            (o_idx + d_idx * t, o_scene + d_scene * t)
+        };
+
+        let mut acc = Accumulator { color: Vec3::ZERO, transparency: 1.0 };
+        let walker = match (self.method, self.codes) {
+            (Method::Reference, _) | (_, None) => None,
+            (m, Some(codes)) => Some(Walker::new(codes, self.dims, d_idx * step, m == Method::New)),
+        };
+        // The far end of the last coherent segment, reused as the next one's start (`sampleBuffered`).
+        let mut buffered: Option<(i64, Sample)> = None;
+        let mut k = k0;
+        while k <= k1 {
+            let (p, pos) = at(k);
+            let interval = match &walker {
+                None => Interval::Dense,
+                Some(w) => {
+                    stats.fetches += 1;
+                    w.at(p, k, k1).0
+                }
+            };
+            let take = |buffered: &mut Option<(i64, Sample)>, stats: &mut Stats| match buffered.take() {
+                Some((bk, s)) if bk == k => s,
+                _ => self.sample(p, pos, view, stats),
+            };
+            let done = match interval {
+                Interval::Empty { end } => {
+                    buffered = None;
+                    k = end;
+                    false
+                }
+                Interval::Dense => {
+                    let s = take(&mut buffered, stats);
+                    k += 1;
+                    s.alpha > 0.0 && self.composite(&mut acc, s.alpha, &s.shading, s.color)
+                }
+                Interval::Coherent { end } => {
+                    let s0 = take(&mut buffered, stats);
+                    let (p1, pos1) = at(end);
+                    let s1 = self.sample(p1, pos1, view, stats);
+                    stats.segments += 1;
+                    let done = self.composite_segment(&mut acc, &s0, &s1, end - k);
+                    buffered = Some((end, s1));
+                    k = end;
+                    done
+                }
+            };
+            if done {
                 stats.terminated += 1;
                 break;
             }
         }
-        let c = color + self.background * transparency;
-        [c.x, c.y, c.z, 1.0 - transparency]
+        let c = acc.color + self.background * acc.transparency;
+        [c.x, c.y, c.z, 1.0 - acc.transparency]
+    }
+
+    /// The intervals one ray is cut into, from its first sample to its last (no early termination):
+    /// for testing the interval contract.
+    pub fn intervals(&self, ray: &Ray) -> Vec<(i64, Interval)> {
+        let (m, b) = self.index_from_scene;
+        let (origin, dir) = (m * ray.origin + b, m * ray.dir);
+        let (Some((k0, k1)), Some(codes)) = (self.sample_range(origin, dir, ray), self.codes) else {
+            return Vec::new();
+        };
+        let (o, d, step) = (origin.as_vec3(), dir.as_vec3(), self.step as f32);
+        let w = Walker::new(codes, self.dims, d * step, self.method == Method::New);
+        let mut out = Vec::new();
+        let mut k = k0;
+        while k <= k1 {
+            let (iv, _) = w.at(o + d * (k as f32 * step), k, k1);
+            out.push((k, iv));
+            k = match iv {
+                Interval::Empty { end } | Interval::Coherent { end } => end,
+                Interval::Dense => k + 1,
+            };
+        }
+        out
+    }
+
+    /// Opacity of sample `k` of a ray (for testing the interval contract).
+    pub fn sample_opacity(&self, ray: &Ray, k: i64) -> f32 {
+        let (m, b) = self.index_from_scene;
+        let (o, d) = ((m * ray.origin + b).as_vec3(), (m * ray.dir).as_vec3());
+        self.sampler.opacity(o + d * (k as f32 * self.step as f32))
+    }
+
+    /// The ray's first and last sample index inside the volume.
+    pub fn range(&self, ray: &Ray) -> Option<(i64, i64)> {
+        let (m, b) = self.index_from_scene;
+        self.sample_range(m * ray.origin + b, m * ray.dir, ray)
     }
 }

@@ -7,6 +7,8 @@
 mod march;
 pub mod sample;
 
+pub use march::Kernel;
+
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
@@ -14,6 +16,8 @@ use glam::{DMat3, DVec3, Mat3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::accel::Coding;
+pub use crate::accel::intervals::Method;
 use crate::camera::{Camera, Placement};
 use crate::image::{Image, luminance};
 use crate::shade::{Light, Material, Shader};
@@ -36,6 +40,31 @@ pub struct RenderSettings {
     pub gray: bool,
     /// Reconstruction filter.
     pub interpolation: Interpolation,
+    /// Which samples are taken (SPEC §6).
+    pub method: Method,
+    /// How coherent segments are composited (method `new`).
+    pub segments: SegmentMode,
+}
+
+/// How a coherent segment is composited (SPEC §6, future direction 1).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SegmentMode {
+    /// Loop over the segment's sub-samples with interpolated opacity (Fig. 4.27).
+    #[default]
+    Loop,
+    /// Closed-form transparency and Simpson emission: constant time per segment (eqs. 4.19–4.22).
+    Integrate,
+}
+
+impl SegmentMode {
+    /// Name as the command line spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            SegmentMode::Loop => "loop",
+            SegmentMode::Integrate => "integrate",
+        }
+    }
 }
 
 impl Default for RenderSettings {
@@ -47,6 +76,8 @@ impl Default for RenderSettings {
             background: [0.0; 3],
             gray: false,
             interpolation: Interpolation::Trilinear,
+            method: Method::Reference,
+            segments: SegmentMode::Loop,
         }
     }
 }
@@ -64,11 +95,19 @@ pub struct Stats {
     pub shaded: u64,
     /// Rays stopped by early termination.
     pub terminated: u64,
+    /// Coding-array reads (distance fetches).
+    pub fetches: u64,
+    /// Coherent segments composited.
+    pub segments: u64,
     /// Wall-clock time of the render, milliseconds.
     pub time_ms: f64,
 }
 
 impl Stats {
+    /// Distance fetches per ray that met the volume.
+    pub fn fetches_per_ray(&self) -> f64 {
+        self.fetches as f64 / self.rays_hit.max(1) as f64
+    }
     /// Samples per ray that met the volume.
     pub fn samples_per_ray(&self) -> f64 {
         self.samples as f64 / self.rays_hit.max(1) as f64
@@ -79,6 +118,8 @@ impl Stats {
         self.samples += o.samples;
         self.shaded += o.shaded;
         self.terminated += o.terminated;
+        self.fetches += o.fetches;
+        self.segments += o.segments;
     }
 }
 
@@ -95,6 +136,7 @@ pub struct Frame {
 /// in the scene, lights, material and settings. Immutable and shared by all threads.
 pub struct Scene<'a> {
     opacity: &'a OpacityVolume,
+    coding: Option<&'a Coding>,
     /// Linear part and offset of `index_from_scene`.
     index_from_scene: (DMat3, DVec3),
     /// Transposed linear part: turns an index-space gradient into a scene-space one.
@@ -142,6 +184,7 @@ impl<'a> Scene<'a> {
         let m = index_from_scene.as_mat3();
         Scene {
             opacity,
+            coding: None,
             index_from_scene: (index_from_scene, offset),
             gradient_to_scene: m.transpose(),
             voxel_length: geometry.voxel_length() * placement.scale.abs(),
@@ -150,6 +193,13 @@ impl<'a> Scene<'a> {
             shader: Shader::new(lights, material, center_in_scene),
             settings,
         }
+    }
+
+    /// Attaches the coding array that methods `old` and `new` walk. Panics if its dims differ.
+    pub fn with_coding(mut self, coding: &'a Coding) -> Scene<'a> {
+        assert_eq!(coding.dims(), self.opacity.dims(), "coding array and opacity volume disagree on dims");
+        self.coding = Some(coding);
+        self
     }
 
     /// Centre of the volume's box in the scene.

@@ -19,6 +19,15 @@ pub enum Interpolation {
     Nearest,
 }
 
+/// Linear index of the voxel at the base corner of the cell holding `p` (clamped into
+/// `[0, max]`). The sampler and the interval walker both address voxels through this function, so
+/// they always agree on which cell a sample reads.
+#[inline(always)]
+pub(crate) fn base_voxel(p: Vec3, max: Vec3, strides: [usize; 2]) -> usize {
+    let p = p.clamp(Vec3::ZERO, max);
+    p.x as usize + p.y as usize * strides[0] + p.z as usize * strides[1]
+}
+
 /// The 8 voxels around a position and the weights inside their cell.
 struct Cell {
     base: usize,
@@ -59,7 +68,7 @@ impl<'a> Sampler<'a> {
         let i = [p.x as usize, p.y as usize, p.z as usize];
         let step = |a: usize, n: usize, s: usize| if i[a] + 1 < n { s } else { 0 };
         Cell {
-            base: i[0] + i[1] * self.stride_y + i[2] * self.stride_z,
+            base: base_voxel(p, self.max, [self.stride_y, self.stride_z]),
             dx: step(0, self.dims[0], 1),
             dy: step(1, self.dims[1], self.stride_y),
             dz: step(2, self.dims[2], self.stride_z),
@@ -105,14 +114,23 @@ impl<'a> Sampler<'a> {
         Vec3::new(g(Vec3::X), g(Vec3::Y), g(Vec3::Z)) * 0.5
     }
 
-    /// Material colour at a position whose interpolated opacity is `alpha`.
+    /// Material colour from the opacity alone (white when colour is per voxel).
     #[inline]
-    pub fn color(&self, p: Vec3, alpha: f32) -> Vec3 {
+    pub fn color_by_opacity(&self, alpha: f32) -> Vec3 {
         match self.color {
             VoxelColor::ByOpacity { semi, opaque } => {
                 let s = Vec3::from_array(*semi);
                 s + (Vec3::from_array(*opaque) - s) * alpha
             }
+            VoxelColor::PerVoxel(_) => Vec3::ONE,
+        }
+    }
+
+    /// Material colour at a position whose interpolated opacity is `alpha`.
+    #[inline]
+    pub fn color(&self, p: Vec3, alpha: f32) -> Vec3 {
+        match self.color {
+            VoxelColor::ByOpacity { .. } => self.color_by_opacity(alpha),
             VoxelColor::PerVoxel(rgb) => {
                 let ch = |k: usize, ch: usize| rgb[k][ch] as f32;
                 let c = self.cell(p);

@@ -1,0 +1,137 @@
+//! `voxray compare`: the dissertation's two-frame program (Fig. 4.28) — one scene rendered by two
+//! methods side by side, the error image (Fig. 4.10b), and a row of Table 4.3.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use serde_json::json;
+use voxray_core::image::{difference, error_percent};
+use voxray_core::raycast::{self, Frame};
+
+use crate::args::{InputArgs, RenderArgs};
+use crate::setup::{self, Job, parse_method};
+
+/// Options of `voxray compare`.
+#[derive(Args, Debug)]
+pub struct CompareCmd {
+    #[command(flatten)]
+    input: InputArgs,
+    #[command(flatten)]
+    render: RenderArgs,
+    /// The reference method of the comparison.
+    #[arg(long = "a", value_name = "METHOD", default_value = "old")]
+    method_a: String,
+    /// The method compared with it.
+    #[arg(long = "b", value_name = "METHOD", default_value = "new")]
+    method_b: String,
+    /// Output prefix: writes PREFIX-a.png, PREFIX-b.png and PREFIX-error.png.
+    #[arg(short, long, value_name = "PREFIX", default_value = "compare")]
+    output: PathBuf,
+    /// Gain applied to |a − b| in the error image.
+    #[arg(long, default_value_t = 10.0)]
+    gain: f32,
+    /// Timed frames per method (medians are reported) after one warm-up each.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    frames: u32,
+    /// Print the figures as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Renders `frames` timed frames after a warm-up and returns the last with the median time.
+fn timed(scene: &raycast::Scene, cam: &voxray_core::camera::Camera, w: usize, h: usize, frames: u32) -> Frame {
+    let mut f = raycast::render(scene, cam, w, h);
+    let mut times: Vec<f64> = (0..frames)
+        .map(|_| {
+            f = raycast::render(scene, cam, w, h);
+            f.stats.time_ms
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    f.stats.time_ms = times[times.len() / 2];
+    f
+}
+
+/// Runs `voxray compare`.
+pub fn run(cmd: CompareCmd) -> Result<()> {
+    let scene_def = setup::bench_scene(&cmd.input)?;
+    let input = setup::load_input(&cmd.input, scene_def)?;
+    let job = Job::new(&cmd.render, &cmd.input, scene_def, &input)?;
+    let (ma, mb) = (parse_method(&cmd.method_a)?, parse_method(&cmd.method_b)?);
+    let (w, h) = job.size;
+    setup::with_threads(job.threads(), || -> Result<()> {
+        let (ja, jb) = (job.with_method(ma), job.with_method(mb));
+        let (pa, pb) = (ja.prepare(&input.volume), jb.prepare(&input.volume));
+        let probe = job.scene(&input.volume, &pa.opacity, None, &[]);
+        let view = job.views(probe.center(), probe.radius()).into_iter().next().context("no view to render")?;
+        let sa = ja.scene(&input.volume, &pa.opacity, pa.coding.as_ref(), &view.lights);
+        let sb = jb.scene(&input.volume, &pb.opacity, pb.coding.as_ref(), &view.lights);
+        let fa = timed(&sa, &view.camera, w, h, cmd.frames);
+        let fb = timed(&sb, &view.camera, w, h, cmd.frames);
+        let err = error_percent(&fa.image, &fb.image);
+        let path = |s: &str| {
+            let stem = cmd.output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            cmd.output.with_file_name(format!("{stem}-{s}.png"))
+        };
+        let gray = job.settings.gray;
+        for (p, img) in [
+            (path("a"), &fa.image),
+            (path("b"), &fb.image),
+            (path("error"), &difference(&fa.image, &fb.image, cmd.gain)),
+        ] {
+            voxray_io::image_out::write_png(&p, img, gray).with_context(|| format!("cannot write {}", p.display()))?;
+        }
+        // The coding statistics are those of whichever side encodes coherence.
+        let coding = pb.coding.as_ref().or(pa.coding.as_ref());
+        let encode_ms = if pb.coding.is_some() { pb.encode_ms } else { pa.encode_ms };
+        let encoder = coding.map(|c| c.encoder().name()).unwrap_or("none");
+        let avg = coding.map(|c| c.stats().avg_coherence).unwrap_or(0.0);
+        let (a, b) = (&fa.stats, &fb.stats);
+        let speedup_time = a.time_ms / b.time_ms.max(1e-9);
+        let speedup_samples = a.samples as f64 / (b.samples.max(1)) as f64;
+        let name = scene_def.map(|s| s.name.to_string()).unwrap_or_else(|| input.label.clone());
+        if cmd.json {
+            let o = json!({
+                "scene": name, "size": w, "width": w, "height": h,
+                "method_a": ma.name(), "method_b": mb.name(), "encoder": encoder,
+                "edc_bound": job.edc_bound, "segments": job.settings.segments.name(),
+                "encode_ms": encode_ms, "avg_coherence_distance": avg, "error_percent": err,
+                "ms_a": a.time_ms, "ms_b": b.time_ms, "speedup_time": speedup_time,
+                "samples_a": a.samples, "samples_b": b.samples, "speedup_samples": speedup_samples,
+                "samples_per_ray_a": a.samples_per_ray(), "samples_per_ray_b": b.samples_per_ray(),
+                "fetches_per_ray_a": a.fetches_per_ray(), "fetches_per_ray_b": b.fetches_per_ray(),
+                "threads": rayon::current_num_threads(),
+            });
+            println!("{o}");
+        } else {
+            println!(
+                "{:<10} {:<7} {:>10} {:>8} {:>8} {:>9} {:>9} {:>9} {:>11} {:>11} {:>10} {:>11} {:>11}",
+                "scene",
+                "encoder",
+                "encode ms",
+                "avg dist",
+                "error %",
+                "ms a",
+                "ms b",
+                "speedup-I",
+                "samples a",
+                "samples b",
+                "speedup-II",
+                "samples/ray",
+                "fetches/ray"
+            );
+            println!(
+                "{name:<10} {encoder:<7} {encode_ms:>10.1} {avg:>8.3} {err:>8.3} {:>9.1} {:>9.1} {speedup_time:>9.2} {:>11} {:>11} {speedup_samples:>10.2} {:>11} {:>11}",
+                a.time_ms,
+                b.time_ms,
+                a.samples,
+                b.samples,
+                format!("{:.1}/{:.1}", a.samples_per_ray(), b.samples_per_ray()),
+                format!("{:.1}/{:.1}", a.fetches_per_ray(), b.fetches_per_ray()),
+            );
+            eprintln!("wrote {}, {}, {}", path("a").display(), path("b").display(), path("error").display());
+        }
+        Ok(())
+    })?
+}

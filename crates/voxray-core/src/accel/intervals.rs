@@ -1,0 +1,114 @@
+//! The seam between acceleration structures and the ray kernel (DESIGN.md): a ray is walked as a
+//! sequence of intervals of sample indices, each `Empty` (skip, no samples), `Coherent` (sample the
+//! ends only) or `Dense` (one ordinary sample).
+//!
+//! Invariants, tested as properties:
+//! - intervals are contiguous: each starts where the previous one ended;
+//! - an `Empty` interval contains no sample of non-zero opacity — exactly, not approximately. A
+//!   sample at `p` reads the 8 voxels of the cell at `⌊p⌋`; if that voxel's chessboard distance to
+//!   non-empty voxels is `d`, every sample within chessboard distance `s` of `p` reads voxels within
+//!   `⌈s⌉ + 1` of it, all empty while `⌈s⌉ ≤ d − 2`. The skip keeps a margin below `d − 2` for the
+//!   rounding of positions;
+//! - a `Coherent` interval ends no later than the ray's last sample in the volume (trimmed at exit).
+
+use glam::Vec3;
+
+use super::{MAX_DISTANCE, NON_EMPTY};
+use crate::raycast::sample::base_voxel;
+
+/// One piece of a ray, starting at the current sample index `k`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Interval {
+    /// Samples `k .. end` all have opacity 0: skip them.
+    Empty {
+        /// First sample index after the interval.
+        end: i64,
+    },
+    /// Opacity is linear within the EDC bound from sample `k` to sample `end`: sample both ends and
+    /// composite `k .. end` by interpolation.
+    Coherent {
+        /// Index of the segment's far end sample.
+        end: i64,
+    },
+    /// One ordinary sample at `k`.
+    Dense,
+}
+
+/// Which intervals a ray is cut into (SPEC §6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Every sample (the exact integral when early termination is off).
+    Reference,
+    /// Space leaping and early termination; equidistant samples in non-empty space.
+    Old,
+    /// Space leaping, early termination and coherence: segment ends only.
+    New,
+}
+
+impl Method {
+    /// Name as the command line spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Reference => "reference",
+            Method::Old => "old",
+            Method::New => "new",
+        }
+    }
+    /// Parses a command-line name.
+    pub fn parse(s: &str) -> Option<Method> {
+        [Method::Reference, Method::Old, Method::New].into_iter().find(|m| m.name() == s)
+    }
+    /// Every method, in order.
+    pub const ALL: [Method; 3] = [Method::Reference, Method::Old, Method::New];
+}
+
+/// Margin (in voxels) kept below the exact leap bound for the rounding of sample positions.
+const ROUNDING_MARGIN: f32 = 1e-3;
+
+/// Cuts one ray into intervals from the coding array.
+pub struct Walker<'a> {
+    codes: &'a [u8],
+    max: Vec3,
+    strides: [usize; 2],
+    /// Chessboard length in index space of one sample step along this ray.
+    step_linf: f32,
+    coherent: bool,
+}
+
+impl<'a> Walker<'a> {
+    /// A walker for a ray whose index-space displacement per sample is `step_in_index`. `coherent`
+    /// turns on `Coherent` intervals (method `new`).
+    pub fn new(codes: &'a [u8], dims: [usize; 3], step_in_index: Vec3, coherent: bool) -> Walker<'a> {
+        Walker {
+            codes,
+            max: Vec3::new((dims[0] - 1) as f32, (dims[1] - 1) as f32, (dims[2] - 1) as f32),
+            strides: [dims[0], dims[0] * dims[1]],
+            step_linf: step_in_index.abs().max_element().max(f32::MIN_POSITIVE),
+            coherent,
+        }
+    }
+
+    /// The interval starting at sample `k`, at index-space position `p`; `last` is the ray's last
+    /// sample index inside the volume.
+    #[inline]
+    pub fn at(&self, p: Vec3, k: i64, last: i64) -> (Interval, u8) {
+        let code = self.codes[base_voxel(p, self.max, self.strides)];
+        let d = (code & MAX_DISTANCE) as f32;
+        if code & NON_EMPTY == 0 {
+            if d >= 2.0 {
+                // Samples k + j with j·step ≤ d − 2 are exactly empty.
+                let skip = ((d - 2.0 - ROUNDING_MARGIN).max(0.0) / self.step_linf) as i64 + 1;
+                return (Interval::Empty { end: k + skip }, code);
+            }
+        } else if self.coherent && d >= 1.0 {
+            // Fig. 4.27 counts coherence in samples and takes a segment from 2 on: here, a segment
+            // whenever the coherent length holds at least two sub-samples.
+            let n = ((d / self.step_linf) as i64).min(last - k);
+            if n >= 2 {
+                return (Interval::Coherent { end: k + n }, code);
+            }
+        }
+        (Interval::Dense, code)
+    }
+}

@@ -1,0 +1,211 @@
+//! The separable min–max transform every coding pass is built from:
+//! `g(v) = min_u max(‖u − v‖∞, f(u))` over all voxels `u`, for a byte field `f`.
+//!
+//! - With `f = 0` on a set and `INF` elsewhere, `g` is the chessboard distance to the set (the
+//!   distance coding of §3.2.2 and the "distance to the nearest empty voxel" of §4.4.3).
+//! - With `f = l(u)`, the Taylor radius of each voxel, `g(v)` is the largest `r` such that every voxel
+//!   within distance `r − 1` of `v` allows `r` — the flood fill of Fig. 4.25 made sound (a segment
+//!   of length `r` from `v` only passes voxels whose bound allows it) and computed exactly in O(N).
+//!
+//! Invariant: the result is exact. It is separable because `max` distributes over the three axes:
+//! `min_u max(|Δx|, |Δy|, |Δz|, f(u))` is three nested 1D transforms. Each 1D transform is O(n):
+//! `g` is 1-Lipschitz along the line, so `g(i + 1) ∈ {g(i) − 1, g(i), g(i) + 1}`, each candidate one
+//! window minimum, and the windows slide forward, so a monotone queue answers them.
+
+use rayon::prelude::*;
+
+/// The largest value the transform works with; also "infinitely far".
+pub const INF: u8 = 255;
+
+/// A sliding-window minimum over `f` whose window ends only move forward.
+struct WindowMin<'a> {
+    f: &'a [u8],
+    /// Indices of the window's candidates for the minimum, their values increasing.
+    queue: &'a mut [u32],
+    head: usize,
+    tail: usize,
+    /// Next index to enter the window.
+    next: usize,
+}
+
+impl<'a> WindowMin<'a> {
+    /// Minimum of `f[lo..=hi]` (INF when empty); `lo` and `hi` must not decrease between calls.
+    #[inline]
+    fn min(&mut self, lo: usize, hi: usize) -> u8 {
+        while self.next <= hi && self.next < self.f.len() {
+            let v = self.f[self.next];
+            while self.tail > self.head && self.f[self.queue[self.tail - 1] as usize] >= v {
+                self.tail -= 1;
+            }
+            self.queue[self.tail] = self.next as u32;
+            self.tail += 1;
+            self.next += 1;
+        }
+        while self.head < self.tail && (self.queue[self.head] as usize) < lo {
+            self.head += 1;
+        }
+        if self.head < self.tail && lo <= hi { self.f[self.queue[self.head] as usize] } else { INF }
+    }
+}
+
+/// `out[i] = min_j max(|i − j|, f[j])` along one line; `queue` is scratch of at least `f.len()`.
+///
+/// With `g = out[i − 1]`, the answer for `i` is the first of `g − 1, g, g + 1` whose window
+/// `[i − r, i + r]` holds a value ≤ r. The window of radius `g − 1` (the core) only moves forward
+/// from one `i` to the next, so a sliding-window minimum serves it; the two larger candidates add
+/// single elements at its ends.
+pub fn transform_line(f: &[u8], out: &mut [u8], queue: &mut [u32]) {
+    let n = f.len() as i64;
+    if n == 0 {
+        return;
+    }
+    // A line with nothing on it stays infinitely far.
+    if f.iter().all(|&v| v == INF) {
+        out.fill(INF);
+        return;
+    }
+    let at = |j: i64| if (0..n).contains(&j) { f[j as usize] } else { INF };
+    // i = 0: grow the window until it holds a small enough value.
+    let mut g: i64 = 0;
+    let mut m = f[0];
+    while (m as i64) > g && g < INF as i64 {
+        g += 1;
+        m = m.min(at(g));
+    }
+    out[0] = g as u8;
+    let mut window = WindowMin { f, queue, head: 0, tail: 0, next: 0 };
+    for i in 1..n {
+        let core_r = g - 1;
+        let core =
+            if core_r >= 0 { window.min((i - core_r).max(0) as usize, (i + core_r).min(n - 1) as usize) } else { INF };
+        g = if core_r >= 0 && core as i64 <= core_r {
+            core_r
+        } else {
+            let m1 = core.min(at(i - g)).min(at(i + g));
+            if m1 as i64 <= g { g } else { (g + 1).min(INF as i64) }
+        };
+        out[i as usize] = g as u8;
+    }
+}
+
+/// A raw pointer that may be shared between threads writing disjoint elements.
+#[derive(Clone, Copy)]
+struct Disjoint(*mut u8);
+// SAFETY: only used by `transform_3d`, whose parallel tasks write disjoint index sets.
+unsafe impl Send for Disjoint {}
+unsafe impl Sync for Disjoint {}
+
+/// The 3D min–max transform of `field` (x fastest, `dims`), in place, in parallel.
+pub fn transform_3d(field: &mut [u8], dims: [usize; 3]) {
+    let [nx, ny, nz] = dims;
+    assert_eq!(field.len(), nx * ny * nz, "field length must match dims");
+    let longest = nx.max(ny).max(nz);
+    let scratch = || (vec![0u8; longest], vec![0u8; longest], vec![0u32; longest]);
+    // Pass x: contiguous rows, a z-slab per task.
+    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, _, q), slab| {
+        for row in slab.chunks_mut(nx) {
+            f[..nx].copy_from_slice(row);
+            transform_line(&f[..nx], row, q);
+        }
+    });
+    // Pass y: within each z-slab, columns of stride nx.
+    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, g, q), slab| {
+        for x in 0..nx {
+            for y in 0..ny {
+                f[y] = slab[x + y * nx];
+            }
+            transform_line(&f[..ny], &mut g[..ny], q);
+            for y in 0..ny {
+                slab[x + y * nx] = g[y];
+            }
+        }
+    });
+    // Pass z: one task per y, gathering the (x, z) plane into a block so the columns are local.
+    let ptr = Disjoint(field.as_mut_ptr());
+    let plane = nx * ny;
+    let block = || (vec![0u8; nx * nz], vec![0u8; nz], vec![0u8; nz], vec![0u32; nz]);
+    (0..ny).into_par_iter().for_each_init(block, |(b, f, g, q), y| {
+        let p = ptr;
+        for z in 0..nz {
+            // SAFETY: the row y of slab z lies inside the field (length asserted above); task y is
+            // the only one touching indices with this y, so no two tasks share an element.
+            let row = unsafe { std::slice::from_raw_parts(p.0.add(y * nx + z * plane), nx) };
+            b[z * nx..(z + 1) * nx].copy_from_slice(row);
+        }
+        for x in 0..nx {
+            for z in 0..nz {
+                f[z] = b[x + z * nx];
+            }
+            transform_line(&f[..nz], &mut g[..nz], q);
+            for z in 0..nz {
+                b[x + z * nx] = g[z];
+            }
+        }
+        for z in 0..nz {
+            // SAFETY: as above.
+            let row = unsafe { std::slice::from_raw_parts_mut(p.0.add(y * nx + z * plane), nx) };
+            row.copy_from_slice(&b[z * nx..(z + 1) * nx]);
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn brute_3d(f: &[u8], dims: [usize; 3]) -> Vec<u8> {
+        let [nx, ny, nz] = dims;
+        let mut out = vec![0u8; f.len()];
+        for v in 0..f.len() {
+            let (vx, vy, vz) = ((v % nx) as i64, ((v / nx) % ny) as i64, (v / (nx * ny)) as i64);
+            let mut best = INF as i64;
+            for u in 0..f.len() {
+                let (ux, uy, uz) = ((u % nx) as i64, ((u / nx) % ny) as i64, (u / (nx * ny)) as i64);
+                let d = (ux - vx).abs().max((uy - vy).abs()).max((uz - vz).abs());
+                best = best.min(d.max(f[u] as i64));
+            }
+            out[v] = best.min(INF as i64) as u8;
+        }
+        out
+    }
+
+    proptest! {
+        #[test]
+        fn matches_the_definition(
+            dims in (1usize..7, 1usize..7, 1usize..7),
+            seed in proptest::collection::vec(0u8..=255, 343),
+            sparse in any::<bool>(),
+        ) {
+            let dims = [dims.0, dims.1, dims.2];
+            let n = dims[0] * dims[1] * dims[2];
+            // Either a binary field (a distance transform) or arbitrary radii.
+            let f: Vec<u8> = seed[..n].iter().map(|&s| if sparse { if s < 20 { 0 } else { INF } } else { s % 12 }).collect();
+            let mut g = f.clone();
+            transform_3d(&mut g, dims);
+            prop_assert_eq!(g, brute_3d(&f, dims));
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn long_lines_match_the_definition(f in proptest::collection::vec(0u8..=255, 1..200), small in any::<bool>()) {
+            let f: Vec<u8> = f.iter().map(|&v| if small { v % 40 } else { v }).collect();
+            let mut g = vec![0; f.len()];
+            transform_line(&f, &mut g, &mut vec![0; f.len()]);
+            for i in 0..f.len() {
+                let want = (0..f.len()).map(|j| (i.abs_diff(j)).max(f[j] as usize)).min().unwrap().min(255);
+                prop_assert_eq!(g[i] as usize, want, "at {}", i);
+            }
+        }
+    }
+
+    #[test]
+    fn line_distance_to_a_point() {
+        let mut f = vec![INF; 9];
+        f[3] = 0;
+        let mut g = vec![0; 9];
+        transform_line(&f, &mut g, &mut [0; 9]);
+        assert_eq!(g, vec![3, 2, 1, 0, 1, 2, 3, 4, 5]);
+    }
+}

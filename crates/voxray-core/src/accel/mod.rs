@@ -1,0 +1,189 @@
+//! Acceleration structures (SPEC §4–§5): the one-byte-per-voxel coding array of distance coding and
+//! extended distance coding (EDC), and the ray intervals they produce.
+//!
+//! A code with the `NON_EMPTY` flag clear is an empty voxel whose 7 bits hold the chessboard
+//! distance to the nearest non-empty voxel; with the flag set, the 7 bits hold the voxel's coherence
+//! distance: along any ray through it, opacity stays within the EDC bound of a straight line for that
+//! many voxels (chessboard length).
+//!
+//! Invariants: leap distances are exact chessboard distances (capped at 127), so skipping by them is
+//! exact (see [`intervals`]); coherence distances never exceed the distance to the nearest empty
+//! voxel (0 means no coherence).
+
+pub mod edc;
+pub mod intervals;
+pub mod minmax;
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::transfer::OpacityVolume;
+use minmax::{INF, transform_3d};
+
+/// Flag of a non-empty voxel's code.
+pub const NON_EMPTY: u8 = 0x80;
+/// Largest distance a code holds.
+pub const MAX_DISTANCE: u8 = 127;
+
+/// How coherence distances are found (SPEC §5).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Encoder {
+    /// No coherence: every non-empty voxel gets distance 0 (space leaping only).
+    None,
+    /// Taylor-expansion EDC (§4.4.3) with a sound flood fill; the default.
+    Taylor,
+    /// Brute-force EDC (§4.4.2): every direction to the box surface, 6-connected Bresenham lines.
+    Brute,
+    /// 26-direction EDC: may miss thin structures off the axis and diagonal directions (Fig. 4.23).
+    Dir26,
+}
+
+impl Encoder {
+    /// Name as the command line spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Encoder::None => "none",
+            Encoder::Taylor => "taylor",
+            Encoder::Brute => "brute",
+            Encoder::Dir26 => "dir26",
+        }
+    }
+    /// Parses a command-line name.
+    pub fn parse(s: &str) -> Option<Encoder> {
+        [Encoder::None, Encoder::Taylor, Encoder::Brute, Encoder::Dir26].into_iter().find(|e| e.name() == s)
+    }
+}
+
+/// What an encoding cost and found.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EncodeStats {
+    /// Distance transforms (leap distances and distance to the nearest empty voxel), ms.
+    pub distance_ms: f64,
+    /// The EDC encoder itself, ms.
+    pub edc_ms: f64,
+    /// Non-empty voxels.
+    pub non_empty: u64,
+    /// Mean coherence distance over non-empty voxels.
+    pub avg_coherence: f64,
+}
+
+impl EncodeStats {
+    /// Total encoding time, ms.
+    pub fn total_ms(&self) -> f64 {
+        self.distance_ms + self.edc_ms
+    }
+}
+
+/// The coding array: one byte per voxel, sharing the voxels' addressing.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Coding {
+    dims: [usize; 3],
+    codes: Vec<u8>,
+    encoder: Encoder,
+    bound: f64,
+    stats: EncodeStats,
+}
+
+impl Coding {
+    /// Builds the coding array of `opacity`: leap distances, then coherence distances by `encoder`
+    /// with EDC error bound `bound` (eq. 4.1's `allowedErr`, opacity per voxel).
+    pub fn build(opacity: &OpacityVolume, encoder: Encoder, bound: f64) -> Coding {
+        let dims = opacity.dims();
+        let op = opacity.opacity();
+        let t = Instant::now();
+        // §3.2.2: chessboard distance of every empty voxel to the nearest non-empty one.
+        let mut leap: Vec<u8> = op.par_iter().map(|&q| if q != 0 { 0 } else { INF }).collect();
+        transform_3d(&mut leap, dims);
+        // §4.4.3 wavefront: distance of every non-empty voxel to the nearest empty one.
+        let mut inside: Vec<u8> = op.par_iter().map(|&q| if q == 0 { 0 } else { INF }).collect();
+        transform_3d(&mut inside, dims);
+        let distance_ms = t.elapsed().as_secs_f64() * 1e3;
+
+        let t = Instant::now();
+        let coherence = match encoder {
+            Encoder::None => vec![0u8; op.len()],
+            Encoder::Taylor => edc::taylor::encode(opacity, bound),
+            Encoder::Brute => edc::brute::encode(opacity, &inside, bound, edc::brute::Directions::All),
+            Encoder::Dir26 => edc::brute::encode(opacity, &inside, bound, edc::brute::Directions::Axes26),
+        };
+        let codes: Vec<u8> = (0..op.len())
+            .into_par_iter()
+            .map(|i| {
+                if op[i] == 0 {
+                    leap[i].min(MAX_DISTANCE)
+                } else {
+                    NON_EMPTY | coherence[i].min(inside[i]).min(MAX_DISTANCE)
+                }
+            })
+            .collect();
+        let edc_ms = t.elapsed().as_secs_f64() * 1e3;
+        let (non_empty, sum) = codes
+            .par_iter()
+            .filter(|&&c| c & NON_EMPTY != 0)
+            .map(|&c| (1u64, (c & MAX_DISTANCE) as u64))
+            .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        let stats = EncodeStats {
+            distance_ms,
+            edc_ms,
+            non_empty,
+            avg_coherence: if non_empty > 0 { sum as f64 / non_empty as f64 } else { 0.0 },
+        };
+        Coding { dims, codes, encoder, bound, stats }
+    }
+
+    /// Reassembles a coding array from stored parts (the encoding cache), checking sizes.
+    pub fn from_parts(
+        dims: [usize; 3],
+        codes: Vec<u8>,
+        encoder: Encoder,
+        bound: f64,
+        stats: EncodeStats,
+    ) -> Option<Coding> {
+        (dims.iter().product::<usize>() == codes.len()).then_some(Coding { dims, codes, encoder, bound, stats })
+    }
+
+    /// Dimensions.
+    pub fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+    /// The codes, x fastest.
+    pub fn codes(&self) -> &[u8] {
+        &self.codes
+    }
+    /// The encoder that made the coherence distances.
+    pub fn encoder(&self) -> Encoder {
+        self.encoder
+    }
+    /// The EDC bound.
+    pub fn bound(&self) -> f64 {
+        self.bound
+    }
+    /// Encoding statistics.
+    pub fn stats(&self) -> &EncodeStats {
+        &self.stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::transfer::VoxelColor;
+
+    #[test]
+    fn codes_hold_leap_and_coherence_distances() {
+        // A single non-empty voxel in the middle of 9³.
+        let dims = [9, 9, 9];
+        let mut op = vec![0u16; 729];
+        op[4 + 9 * 4 + 81 * 4] = 1000;
+        let v = OpacityVolume::from_parts(dims, op, VoxelColor::ByOpacity { semi: [1.0; 3], opaque: [1.0; 3] });
+        let c = Coding::build(&v, Encoder::Taylor, 0.015);
+        // Its only neighbours are empty: no coherence.
+        assert!(c.codes()[4 + 9 * 4 + 81 * 4] & MAX_DISTANCE <= 1);
+        assert_eq!(c.codes()[0], 4, "corner is 4 voxels (chessboard) from the centre");
+        assert_eq!(c.codes()[3 + 9 * 4 + 81 * 4], 1);
+        assert_eq!(c.stats().non_empty, 1);
+    }
+}
