@@ -302,6 +302,15 @@ pub struct RenderArgs {
     #[arg(long, value_name = "MODE")]
     pub segments: Option<String>,
 
+    /// Directory of the encoding cache. [default: $VOXRAY_CACHE_DIR, $XDG_CACHE_HOME/voxray or
+    /// ~/.cache/voxray]
+    #[arg(long, value_name = "DIR")]
+    pub cache_dir: Option<std::path::PathBuf>,
+
+    /// Neither read nor write the encoding cache.
+    #[arg(long)]
+    pub no_cache: bool,
+
     /// Worker threads. [default: all cores]
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..=1024))]
     pub threads: Option<u16>,

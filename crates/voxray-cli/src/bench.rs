@@ -75,7 +75,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 "scene": name, "view": view, "size": w, "width": w, "height": h, "method": job.settings.method.name(),
                 "frames": frames, "ms_median": med, "ms_min": min, "ms_max": max,
                 "samples": mean_samples.round() as u64, "samples_per_ray": mean_samples / rays.max(1) as f64,
-                "threads": threads, "classify_ms": prep.classify_ms, "encode_ms": prep.encode_ms,
+                "threads": threads, "classify_ms": prep.classify_ms, "encode_ms": prep.encode_ms, "encode_cached": prep.cached,
                 "avg_coherence_distance": prep.coding.as_ref().map(|c| c.stats().avg_coherence),
                 "fetches_per_ray": fetches / rays.max(1) as f64, "ms_all": times,
             });

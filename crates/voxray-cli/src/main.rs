@@ -6,6 +6,7 @@
 mod args;
 mod bench;
 mod compare;
+mod encode;
 mod info;
 mod progress;
 mod render;
@@ -38,6 +39,8 @@ enum Command {
     Info(info::InfoCmd),
     /// Time repeated renders of a scene: median, min and max ms/frame.
     Bench(bench::BenchCmd),
+    /// Build the coding array (leap and coherence distances) and store it in the encoding cache.
+    Encode(encode::EncodeCmd),
     /// Render one scene with two methods; write both images and the error image; print speedups.
     Compare(compare::CompareCmd),
 }
@@ -49,6 +52,7 @@ fn main() -> std::process::ExitCode {
         Command::Info(c) => info::run(c),
         Command::Bench(c) => bench::run(c),
         Command::Compare(c) => compare::run(c),
+        Command::Encode(c) => encode::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

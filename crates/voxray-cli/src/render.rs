@@ -63,7 +63,7 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
                 "input": input.label, "format": input.format, "dims": d,
                 "scalar_type": input.volume.scalar_type().name(),
                 "size": [w, h], "method": job.settings.method.name(), "threads": threads,
-                "classify_ms": classify_ms, "encode_ms": prep.encode_ms,
+                "classify_ms": classify_ms, "encode_ms": prep.encode_ms, "encode_cached": prep.cached,
                 "encoding": prep.coding.as_ref().map(|c| c.stats()),
                 "occupancy": opacity.occupancy(), "frames": fr,
             });
@@ -83,8 +83,9 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
             println!("  classify {classify_ms:9.1} ms   occupancy {:.1} %", opacity.occupancy() * 100.0);
             if let Some(c) = &prep.coding {
                 println!(
-                    "  encode   {:9.1} ms   encoder {}, bound {}, average coherence distance {:.3}",
+                    "  encode   {:9.1} ms{}   encoder {}, bound {}, average coherence distance {:.3}",
                     prep.encode_ms,
+                    if prep.cached { " (cached)" } else { "" },
                     c.encoder().name(),
                     c.bound(),
                     c.stats().avg_coherence

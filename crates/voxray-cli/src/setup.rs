@@ -368,8 +368,10 @@ pub struct Prepared {
     pub coding: Option<Coding>,
     /// Classification time, ms.
     pub classify_ms: f64,
-    /// Coding time (distance transforms and EDC), ms.
+    /// Coding time (distance transforms and EDC, or reading the cache), ms.
     pub encode_ms: f64,
+    /// Whether the coding came from the cache.
+    pub cached: bool,
 }
 
 impl Job {
@@ -388,9 +390,36 @@ impl Job {
         let opacity = voxray_core::transfer::classify(volume, &self.tf);
         let classify_ms = t.elapsed().as_secs_f64() * 1e3;
         let t = std::time::Instant::now();
-        let coding = self.encoder_for(self.settings.method).map(|e| Coding::build(&opacity, e, self.edc_bound));
+        let mut cached = false;
+        let coding = self.encoder_for(self.settings.method).map(|e| {
+            if self.args.no_cache {
+                return Coding::build(&opacity, e, self.edc_bound);
+            }
+            // A cache is used only if intact and made for this data, transfer function, encoder and
+            // bound; anything else is silently rebuilt and rewritten.
+            let key = voxray_io::cache::Key::new(volume, &self.tf, e, self.edc_bound);
+            let path = voxray_io::cache::path_in(&self.cache_dir(), &key);
+            match voxray_io::cache::load(&path, &key, volume.dims()) {
+                Ok(c) => {
+                    cached = true;
+                    c
+                }
+                Err(_) => {
+                    let c = Coding::build(&opacity, e, self.edc_bound);
+                    if let Err(err) = voxray_io::cache::save(&path, &key, &c) {
+                        eprintln!("voxray: warning: cannot write the encoding cache {}: {err}", path.display());
+                    }
+                    c
+                }
+            }
+        });
         let encode_ms = if coding.is_some() { t.elapsed().as_secs_f64() * 1e3 } else { 0.0 };
-        Prepared { opacity, coding, classify_ms, encode_ms }
+        Prepared { opacity, coding, classify_ms, encode_ms, cached }
+    }
+
+    /// The encoding cache directory.
+    pub fn cache_dir(&self) -> PathBuf {
+        self.args.cache_dir.clone().unwrap_or_else(voxray_io::cache::default_dir)
     }
 }
 

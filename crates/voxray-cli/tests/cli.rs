@@ -7,7 +7,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn voxray(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_voxray")).current_dir(dir).args(args).output().unwrap()
+    // The encoding cache goes to the test's own directory.
+    Command::new(env!("CARGO_BIN_EXE_voxray"))
+        .current_dir(dir)
+        .env("VOXRAY_CACHE_DIR", dir.join("cache"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 fn ok(dir: &Path, args: &[&str]) -> String {
@@ -163,6 +169,69 @@ fn bad_input_gets_a_clear_error() {
     assert!(fails(p, &["bench", "--method", "magic"]).contains("reference, old, new"));
     assert!(fails(p, &["render", "--near", "5", "--far", "2"]).contains("--near"));
     assert!(fails(p, &["render", "--light", "spot:1,2,3"]).contains("dir, point"));
+}
+
+#[test]
+fn encoding_cache_is_reused_and_rebuilt_when_damaged() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let args = ["render", "--phantom-size", "40", "--size", "32", "--method", "new", "--json"];
+    let cached =
+        |out: &str| serde_json::from_str::<serde_json::Value>(out).unwrap()["encode_cached"].as_bool().unwrap();
+    let first = ok(p, &args);
+    assert!(!cached(&first), "the first render must encode");
+    let image = std::fs::read(p.join("voxray.png")).unwrap();
+    assert!(cached(&ok(p, &args)), "the second render must reuse the cache");
+    assert_eq!(std::fs::read(p.join("voxray.png")).unwrap(), image, "a cached coding renders the same image");
+    // Damage the cache file: the next render rebuilds it silently and renders the same image.
+    let file = std::fs::read_dir(p.join("cache")).unwrap().next().unwrap().unwrap().path();
+    let mut bytes = std::fs::read(&file).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 1;
+    std::fs::write(&file, &bytes).unwrap();
+    let out = voxray(p, &args);
+    assert!(out.status.success());
+    assert!(!cached(&String::from_utf8(out.stdout).unwrap()), "a corrupt cache must be rebuilt");
+    assert!(out.stderr.is_empty(), "rebuilding is silent: {}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(std::fs::read(p.join("voxray.png")).unwrap(), image);
+    // A changed transfer function is another key: a fresh encode.
+    let changed = ok(p, &[&args[..], &["--ramp", "40,120,0.3"]].concat());
+    assert!(!cached(&changed));
+    // voxray encode writes a file render can use.
+    let enc = ok(p, &["encode", "--phantom-size", "40", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&enc).unwrap();
+    assert!(v["avg_coherence_distance"].as_f64().unwrap() > 0.0);
+    assert!(Path::new(v["output"].as_str().unwrap()).exists());
+}
+
+#[test]
+fn compare_prints_the_table_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = ok(dir.path(), &["compare", "--phantom-size", "40", "--size", "48", "--frames", "1", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    for key in [
+        "scene",
+        "size",
+        "method_a",
+        "method_b",
+        "encoder",
+        "encode_ms",
+        "avg_coherence_distance",
+        "error_percent",
+        "ms_a",
+        "ms_b",
+        "speedup_time",
+        "samples_a",
+        "samples_b",
+        "speedup_samples",
+    ] {
+        assert!(v.get(key).is_some(), "compare --json lacks '{key}'");
+    }
+    assert_eq!(v["method_a"], "old");
+    assert!(v["speedup_samples"].as_f64().unwrap() > 1.0);
+    for f in ["compare-a.png", "compare-b.png", "compare-error.png"] {
+        assert!(dir.path().join(f).exists(), "{f} missing");
+    }
 }
 
 #[test]

@@ -13,6 +13,7 @@
 //! | DICOM series (a directory) | [`dicom`] |
 //! | raw voxels and numbered slice series | [`raw`] |
 
+pub mod cache;
 pub mod common;
 pub mod dicom;
 mod error;

@@ -1,0 +1,236 @@
+//! The encoding cache: a coding array on disk, keyed by everything it depends on.
+//!
+//! File layout (little-endian): magic `VXRYCODE`, format version (u32), the 32-byte key, dims
+//! (3 × u64), encoder (u8), bound (f64), the encoding statistics (distance ms, EDC ms, non-empty
+//! count, average coherence: f64, f64, u64, f64), payload length (u64), the payload (one byte per
+//! voxel), and a 32-byte BLAKE3 checksum of everything before it.
+//!
+//! Invariant: a cache is never trusted. [`load`] returns a coding only when the magic, version, key,
+//! dims, length and checksum all match; anything else is a [`Miss`] and the caller rebuilds. Writes go
+//! to a temporary file renamed into place, so a reader never sees half a file.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use voxray_core::Volume;
+use voxray_core::accel::{Coding, EncodeStats, Encoder};
+use voxray_core::transfer::TransferFunction;
+
+const MAGIC: &[u8; 8] = b"VXRYCODE";
+const VERSION: u32 = 1;
+const HEADER: usize = 8 + 4 + 32 + 24 + 1 + 8 + 32 + 8;
+
+/// What a cache entry is for: the data, the transfer function, the encoder and its bound.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Key(pub [u8; 32]);
+
+impl Key {
+    /// The key of a coding of `volume` classified by `tf`, encoded by `encoder` with `bound`.
+    pub fn new(volume: &Volume, tf: &TransferFunction, encoder: Encoder, bound: f64) -> Key {
+        let mut h = blake3::Hasher::new();
+        h.update(b"voxray coding key v1");
+        // The data: dims, type, stored voxels and value scaling (geometry does not change codes).
+        for d in volume.dims() {
+            h.update(&(d as u64).to_le_bytes());
+        }
+        h.update(volume.scalar_type().name().as_bytes());
+        h.update(&crate::common::encode_scalars(volume.scalars(), crate::Endian::Little));
+        h.update(&volume.scaling().slope.to_le_bytes());
+        h.update(&volume.scaling().intercept.to_le_bytes());
+        h.update(tf.to_json().as_bytes());
+        h.update(encoder.name().as_bytes());
+        h.update(&bound.to_le_bytes());
+        Key(*h.finalize().as_bytes())
+    }
+
+    /// Hex form, used as the file name in a cache directory.
+    pub fn hex(&self) -> String {
+        self.0.iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+/// Why a cache file was not used.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Miss {
+    /// No such file.
+    Absent,
+    /// A file for other data, transfer function, encoder or bound.
+    Stale,
+    /// Wrong magic, version or checksum, or inconsistent sizes.
+    Corrupt(String),
+    /// Shorter than its header says.
+    Truncated,
+}
+
+/// The default cache directory: `$VOXRAY_CACHE_DIR`, else `$XDG_CACHE_HOME/voxray`, else
+/// `$HOME/.cache/voxray`, else a `voxray-cache` folder in the system temporary directory.
+pub fn default_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("VOXRAY_CACHE_DIR") {
+        return PathBuf::from(d);
+    }
+    if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
+        return PathBuf::from(d).join("voxray");
+    }
+    if let Some(h) = std::env::var_os("HOME") {
+        return PathBuf::from(h).join(".cache/voxray");
+    }
+    std::env::temp_dir().join("voxray-cache")
+}
+
+/// The file a key is cached under in `dir`.
+pub fn path_in(dir: &Path, key: &Key) -> PathBuf {
+    dir.join(format!("{}.edc", &key.hex()[..32]))
+}
+
+/// Writes `coding` under `key` to `path`, atomically.
+pub fn save(path: &Path, key: &Key, coding: &Coding) -> std::io::Result<()> {
+    let mut b = Vec::with_capacity(HEADER + coding.codes().len() + 32);
+    b.extend_from_slice(MAGIC);
+    b.extend_from_slice(&VERSION.to_le_bytes());
+    b.extend_from_slice(&key.0);
+    for d in coding.dims() {
+        b.extend_from_slice(&(d as u64).to_le_bytes());
+    }
+    b.push(encoder_code(coding.encoder()));
+    b.extend_from_slice(&coding.bound().to_le_bytes());
+    let s = coding.stats();
+    b.extend_from_slice(&s.distance_ms.to_le_bytes());
+    b.extend_from_slice(&s.edc_ms.to_le_bytes());
+    b.extend_from_slice(&s.non_empty.to_le_bytes());
+    b.extend_from_slice(&s.avg_coherence.to_le_bytes());
+    b.extend_from_slice(&(coding.codes().len() as u64).to_le_bytes());
+    b.extend_from_slice(coding.codes());
+    let sum = blake3::hash(&b);
+    b.extend_from_slice(sum.as_bytes());
+    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    let mut f = std::fs::File::create(&tmp)?;
+    f.write_all(&b)?;
+    f.sync_all()?;
+    drop(f);
+    std::fs::rename(&tmp, path).inspect_err(|_| {
+        let _ = std::fs::remove_file(&tmp);
+    })
+}
+
+fn encoder_code(e: Encoder) -> u8 {
+    match e {
+        Encoder::None => 0,
+        Encoder::Taylor => 1,
+        Encoder::Brute => 2,
+        Encoder::Dir26 => 3,
+    }
+}
+
+/// Reads the coding cached at `path` if it is intact and was made for `key` and `dims`.
+pub fn load(path: &Path, key: &Key, dims: [usize; 3]) -> Result<Coding, Miss> {
+    let b = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(Miss::Absent),
+        Err(e) => return Err(Miss::Corrupt(e.to_string())),
+    };
+    if b.len() < HEADER + 32 {
+        return Err(Miss::Truncated);
+    }
+    if &b[..8] != MAGIC {
+        return Err(Miss::Corrupt("not a voxray coding file".into()));
+    }
+    let u64_at = |o: usize| u64::from_le_bytes(b[o..o + 8].try_into().unwrap_or([0; 8]));
+    let f64_at = |o: usize| f64::from_le_bytes(b[o..o + 8].try_into().unwrap_or([0; 8]));
+    let version = u32::from_le_bytes(b[8..12].try_into().unwrap_or([0; 4]));
+    if version != VERSION {
+        return Err(Miss::Stale);
+    }
+    if b[12..44] != key.0 {
+        return Err(Miss::Stale);
+    }
+    let file_dims = [u64_at(44), u64_at(52), u64_at(60)];
+    if file_dims != dims.map(|d| d as u64) {
+        return Err(Miss::Stale);
+    }
+    let encoder = match b[68] {
+        0 => Encoder::None,
+        1 => Encoder::Taylor,
+        2 => Encoder::Brute,
+        3 => Encoder::Dir26,
+        _ => return Err(Miss::Corrupt("unknown encoder".into())),
+    };
+    let bound = f64_at(69);
+    let stats =
+        EncodeStats { distance_ms: f64_at(77), edc_ms: f64_at(85), non_empty: u64_at(93), avg_coherence: f64_at(101) };
+    let len = u64_at(109);
+    let expected = dims.iter().product::<usize>() as u64;
+    if len != expected {
+        return Err(Miss::Corrupt(format!("payload of {len} bytes for {expected} voxels")));
+    }
+    let end = HEADER + len as usize;
+    if b.len() < end + 32 {
+        return Err(Miss::Truncated);
+    }
+    if b.len() > end + 32 {
+        return Err(Miss::Corrupt("trailing bytes".into()));
+    }
+    if blake3::hash(&b[..end]).as_bytes() != &b[end..end + 32] {
+        return Err(Miss::Corrupt("checksum mismatch".into()));
+    }
+    Coding::from_parts(dims, b[HEADER..end].to_vec(), encoder, bound, stats)
+        .ok_or_else(|| Miss::Corrupt("sizes disagree".into()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use voxray_core::{phantom, transfer};
+
+    fn setup() -> (Volume, TransferFunction, Coding, Key) {
+        let v = phantom::shepp_logan(24);
+        let tf = phantom::default_transfer();
+        let o = transfer::classify(&v, &tf);
+        let c = Coding::build(&o, Encoder::Taylor, 0.015);
+        let k = Key::new(&v, &tf, Encoder::Taylor, 0.015);
+        (v, tf, c, k)
+    }
+
+    #[test]
+    fn round_trip_and_every_kind_of_damage_is_detected() {
+        let dir = tempfile::tempdir().unwrap();
+        let (v, tf, c, k) = setup();
+        let p = path_in(dir.path(), &k);
+        assert_eq!(load(&p, &k, v.dims()), Err(Miss::Absent));
+        save(&p, &k, &c).unwrap();
+        assert_eq!(load(&p, &k, v.dims()).unwrap(), c);
+
+        // A stale key: another bound, another transfer function.
+        let other = Key::new(&v, &tf, Encoder::Taylor, 0.02);
+        assert_ne!(other, k);
+        assert_eq!(load(&p, &other, v.dims()), Err(Miss::Stale));
+        let tf2 = TransferFunction::ramp(10.0, 100.0, 0.3);
+        assert_eq!(load(&p, &Key::new(&v, &tf2, Encoder::Taylor, 0.015), v.dims()), Err(Miss::Stale));
+
+        // A flipped byte anywhere in the payload or header.
+        let good = std::fs::read(&p).unwrap();
+        for at in [HEADER + 10, HEADER + good.len() / 3, 110] {
+            let mut bad = good.clone();
+            bad[at] ^= 0x40;
+            std::fs::write(&p, &bad).unwrap();
+            assert!(matches!(load(&p, &k, v.dims()), Err(Miss::Corrupt(_)) | Err(Miss::Stale)), "flip at {at}");
+        }
+        // A truncated file.
+        std::fs::write(&p, &good[..good.len() - 100]).unwrap();
+        assert_eq!(load(&p, &k, v.dims()), Err(Miss::Truncated));
+        std::fs::write(&p, &good[..20]).unwrap();
+        assert_eq!(load(&p, &k, v.dims()), Err(Miss::Truncated));
+    }
+
+    #[test]
+    fn the_key_follows_the_data() {
+        let (v, tf, _, k) = setup();
+        let mut other = phantom::shepp_logan(24);
+        assert_eq!(Key::new(&other, &tf, Encoder::Taylor, 0.015), k);
+        other = phantom::shepp_logan(25);
+        assert_ne!(Key::new(&other, &tf, Encoder::Taylor, 0.015), k);
+        assert_ne!(Key::new(&v, &tf, Encoder::Brute, 0.015), k);
+    }
+}
