@@ -302,6 +302,19 @@ pub struct RenderArgs {
     #[arg(long, value_name = "MODE")]
     pub segments: Option<String>,
 
+    /// Noise suppression before classification: this many Perona–Malik diffusion steps (0 = off).
+    #[arg(long, value_name = "STEPS", default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=1000))]
+    pub denoise: u32,
+
+    /// Diffusion edge threshold in physical units: differences above it are kept as edges.
+    /// [default: 4 % of the data range]
+    #[arg(long, value_name = "K", value_parser = parse_positive)]
+    pub denoise_kappa: Option<f64>,
+
+    /// Diffusion step size, at most 1/6. [default: 0.14]
+    #[arg(long, value_name = "L", value_parser = parse_positive)]
+    pub denoise_lambda: Option<f64>,
+
     /// Directory of the encoding cache. [default: $VOXRAY_CACHE_DIR, $XDG_CACHE_HOME/voxray or
     /// ~/.cache/voxray]
     #[arg(long, value_name = "DIR")]

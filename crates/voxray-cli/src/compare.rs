@@ -97,6 +97,7 @@ pub fn run(cmd: CompareCmd) -> Result<()> {
                 "method_a": ma.name(), "method_b": mb.name(), "encoder": encoder,
                 "edc_bound": job.edc_bound, "segments": job.settings.segments.name(),
                 "encode_ms": encode_ms, "avg_coherence_distance": avg, "error_percent": err,
+                "filter_ms": pb.filter_ms, "denoise_steps": cmd.render.denoise,
                 "ms_a": a.time_ms, "ms_b": b.time_ms, "speedup_time": speedup_time,
                 "samples_a": a.samples, "samples_b": b.samples, "speedup_samples": speedup_samples,
                 "samples_per_ray_a": a.samples_per_ray(), "samples_per_ray_b": b.samples_per_ray(),

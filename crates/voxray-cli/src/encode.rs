@@ -32,7 +32,9 @@ pub fn run(cmd: EncodeCmd) -> Result<()> {
     let input = setup::load_input(&cmd.input, scene_def)?;
     let job = Job::new(&cmd.render, &cmd.input, scene_def, &input)?;
     setup::with_threads(job.threads(), || -> Result<()> {
-        let opacity = voxray_core::transfer::classify(&input.volume, &job.tf);
+        let filtered = job.diffusion(&input.volume).map(|d| voxray_core::filter::diffuse(&input.volume, &d));
+        let volume = filtered.as_ref().unwrap_or(&input.volume);
+        let opacity = voxray_core::transfer::classify(volume, &job.tf);
         let spinner = indicatif::ProgressBar::new_spinner();
         if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
             spinner.set_message(format!("encoding ({})", job.encoder.name()));
@@ -42,7 +44,7 @@ pub fn run(cmd: EncodeCmd) -> Result<()> {
         }
         let coding = Coding::build(&opacity, job.encoder, job.edc_bound);
         spinner.finish_and_clear();
-        let key = voxray_io::cache::Key::new(&input.volume, &job.tf, job.encoder, job.edc_bound);
+        let key = voxray_io::cache::Key::new(volume, &job.tf, job.encoder, job.edc_bound);
         let path = cmd.output.clone().unwrap_or_else(|| voxray_io::cache::path_in(&job.cache_dir(), &key));
         voxray_io::cache::save(&path, &key, &coding).with_context(|| format!("cannot write {}", path.display()))?;
         let s = coding.stats();

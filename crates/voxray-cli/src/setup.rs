@@ -372,6 +372,8 @@ pub struct Prepared {
     pub encode_ms: f64,
     /// Whether the coding came from the cache.
     pub cached: bool,
+    /// Noise-filter time, ms (0 without `--diffuse`).
+    pub filter_ms: f64,
 }
 
 impl Job {
@@ -384,8 +386,24 @@ impl Job {
         }
     }
 
-    /// Classifies the volume and builds the coding array the job's method needs.
+    /// The noise filter asked for, if any, with its defaults resolved against the data.
+    pub fn diffusion(&self, volume: &Volume) -> Option<voxray_core::filter::Diffusion> {
+        (self.args.denoise > 0).then(|| {
+            let (lo, hi) = volume.physical_range();
+            voxray_core::filter::Diffusion {
+                iterations: self.args.denoise,
+                kappa: self.args.denoise_kappa.unwrap_or(0.04 * (hi - lo).max(f64::MIN_POSITIVE)),
+                lambda: self.args.denoise_lambda.unwrap_or(0.14),
+            }
+        })
+    }
+
+    /// Filters (if asked), classifies, and builds the coding array the job's method needs.
     pub fn prepare(&self, volume: &Volume) -> Prepared {
+        let t = std::time::Instant::now();
+        let filtered = self.diffusion(volume).map(|d| voxray_core::filter::diffuse(volume, &d));
+        let filter_ms = t.elapsed().as_secs_f64() * 1e3;
+        let volume = filtered.as_ref().unwrap_or(volume);
         let t = std::time::Instant::now();
         let opacity = voxray_core::transfer::classify(volume, &self.tf);
         let classify_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -414,7 +432,7 @@ impl Job {
             }
         });
         let encode_ms = if coding.is_some() { t.elapsed().as_secs_f64() * 1e3 } else { 0.0 };
-        Prepared { opacity, coding, classify_ms, encode_ms, cached }
+        Prepared { opacity, coding, classify_ms, encode_ms, cached, filter_ms }
     }
 
     /// The encoding cache directory.

@@ -1,0 +1,55 @@
+//! Acceleration on the real volumes of ../shared/data (skipped with a message where absent): leaping
+//! is bit-identical to the reference, and coherent rendering stays within the error bound's promise.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::Path;
+
+use voxray_core::accel::{Coding, Encoder};
+use voxray_core::camera::{Camera, Placement, Projection, orbit_direction};
+use voxray_core::image::error_percent;
+use voxray_core::raycast::{Method, RenderSettings, Scene, render};
+use voxray_core::shade::{Light, Material};
+use voxray_core::transfer::{TransferFunction, classify};
+use voxray_io::{ReadOptions, load};
+
+/// The BENCH.md scenes: file and ramp.
+const SCENES: [(&str, &str, [f64; 3]); 3] = [
+    ("E-semi", "opensciviz/engine.nii.gz", [40.0, 180.0, 0.2]),
+    ("A-semi", "ct/CT_AVM.nii.gz", [60.0, 300.0, 0.15]),
+    ("E-opaque", "opensciviz/engine.nii.gz", [100.0, 110.0, 0.95]),
+];
+
+fn data(rel: &str) -> Option<std::path::PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data").join(rel);
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!("skipping: ../shared/data is absent ({} not found)", p.display());
+        None
+    }
+}
+
+#[test]
+fn leaping_is_bit_exact_and_coherence_stays_within_two_percent_on_real_data() {
+    for (name, file, [lth, hth, high_op]) in SCENES {
+        let Some(path) = data(file) else { return };
+        let (volume, _) = load(&path, &ReadOptions::default()).unwrap();
+        let o = classify(&volume, &TransferFunction::ramp(lth, hth, high_op));
+        let leap = Coding::build(&o, Encoder::None, 0.015);
+        let edc = Coding::build(&o, Encoder::Taylor, 0.015);
+        let light = Light::Directional { towards: orbit_direction(60.0, 50.0).to_array(), color: [1.0; 3] };
+        let mk = |method, coding| {
+            let s = RenderSettings { method, ..RenderSettings::default() };
+            Scene::new(&o, &volume.geometry(), &Placement::default(), &[light], &Material::default(), s).with_coding(coding)
+        };
+        let (reference, old, new) = (mk(Method::Reference, &leap), mk(Method::Old, &leap), mk(Method::New, &edc));
+        let cam = Camera::orbit(reference.center(), reference.radius(), 30.0, 20.0, 1.3, Projection::Perspective { fov_y_deg: 30.0 });
+        let (r, l, n) = (render(&reference, &cam, 96, 96), render(&old, &cam, 96, 96), render(&new, &cam, 96, 96));
+        assert!(r.image == l.image, "{name}: leaping changed the image");
+        assert!(l.stats.samples < r.stats.samples, "{name}: leaping skipped nothing");
+        let err = error_percent(&r.image, &n.image);
+        eprintln!("{name}: new vs reference {err:.3} %, samples {} → {}", l.stats.samples, n.stats.samples);
+        assert!(err < 2.0, "{name}: new differs from the reference by {err:.3} % (eq. 4.2) at bound 0.015");
+    }
+}
