@@ -41,10 +41,18 @@ fn leaping_is_bit_exact_and_coherence_stays_within_two_percent_on_real_data() {
         let light = Light::Directional { towards: orbit_direction(60.0, 50.0).to_array(), color: [1.0; 3] };
         let mk = |method, coding| {
             let s = RenderSettings { method, ..RenderSettings::default() };
-            Scene::new(&o, &volume.geometry(), &Placement::default(), &[light], &Material::default(), s).with_coding(coding)
+            Scene::new(&o, &volume.geometry(), &Placement::default(), &[light], &Material::default(), s)
+                .with_coding(coding)
         };
         let (reference, old, new) = (mk(Method::Reference, &leap), mk(Method::Old, &leap), mk(Method::New, &edc));
-        let cam = Camera::orbit(reference.center(), reference.radius(), 30.0, 20.0, 1.3, Projection::Perspective { fov_y_deg: 30.0 });
+        let cam = Camera::orbit(
+            reference.center(),
+            reference.radius(),
+            30.0,
+            20.0,
+            1.3,
+            Projection::Perspective { fov_y_deg: 30.0 },
+        );
         let (r, l, n) = (render(&reference, &cam, 96, 96), render(&old, &cam, 96, 96), render(&new, &cam, 96, 96));
         assert!(r.image == l.image, "{name}: leaping changed the image");
         assert!(l.stats.samples < r.stats.samples, "{name}: leaping skipped nothing");

@@ -259,18 +259,26 @@ impl<'a> Kernel<'a> {
             (Method::Reference, _) | (_, None) => None,
             (m, Some(codes)) => Some(Walker::new(codes, self.dims, d_idx * step, m == Method::New)),
         };
+        let Some(walker) = walker else {
+            // Every sample, in order: the same arithmetic as a Dense interval, without the walk.
+            for k in k0..=k1 {
+                let (p, pos) = at(k);
+                let s = self.sample(p, pos, view, stats);
+                if s.alpha > 0.0 && self.composite(&mut acc, s.alpha, &s.shading, s.color) {
+                    stats.terminated += 1;
+                    break;
+                }
+            }
+            let c = acc.color + self.background * acc.transparency;
+            return [c.x, c.y, c.z, 1.0 - acc.transparency];
+        };
         // The far end of the last coherent segment, reused as the next one's start (`sampleBuffered`).
         let mut buffered: Option<(i64, Sample)> = None;
         let mut k = k0;
         while k <= k1 {
             let (p, pos) = at(k);
-            let interval = match &walker {
-                None => Interval::Dense,
-                Some(w) => {
-                    stats.fetches += 1;
-                    w.at(p, k, k1).0
-                }
-            };
+            stats.fetches += 1;
+            let interval = walker.at(p, k, k1).0;
             let take = |buffered: &mut Option<(i64, Sample)>, stats: &mut Stats| match buffered.take() {
                 Some((bk, s)) if bk == k => s,
                 _ => self.sample(p, pos, view, stats),

@@ -68,7 +68,8 @@ impl<'a> Sampler<'a> {
         let i = [p.x as usize, p.y as usize, p.z as usize];
         let step = |a: usize, n: usize, s: usize| if i[a] + 1 < n { s } else { 0 };
         Cell {
-            base: base_voxel(p, self.max, [self.stride_y, self.stride_z]),
+            // The same voxel `base_voxel` names (p is already clamped): the walker and the sampler agree.
+            base: i[0] + i[1] * self.stride_y + i[2] * self.stride_z,
             dx: step(0, self.dims[0], 1),
             dy: step(1, self.dims[1], self.stride_y),
             dz: step(2, self.dims[2], self.stride_z),
