@@ -17,45 +17,14 @@ use rayon::prelude::*;
 /// The largest value the transform works with; also "infinitely far".
 pub const INF: u8 = 255;
 
-/// A sliding-window minimum over `f` whose window ends only move forward.
-struct WindowMin<'a> {
-    f: &'a [u8],
-    /// Indices of the window's candidates for the minimum, their values increasing.
-    queue: &'a mut [u32],
-    head: usize,
-    tail: usize,
-    /// Next index to enter the window.
-    next: usize,
-}
-
-impl<'a> WindowMin<'a> {
-    /// Minimum of `f[lo..=hi]` (INF when empty); `lo` and `hi` must not decrease between calls.
-    #[inline]
-    fn min(&mut self, lo: usize, hi: usize) -> u8 {
-        while self.next <= hi && self.next < self.f.len() {
-            let v = self.f[self.next];
-            while self.tail > self.head && self.f[self.queue[self.tail - 1] as usize] >= v {
-                self.tail -= 1;
-            }
-            self.queue[self.tail] = self.next as u32;
-            self.tail += 1;
-            self.next += 1;
-        }
-        while self.head < self.tail && (self.queue[self.head] as usize) < lo {
-            self.head += 1;
-        }
-        if self.head < self.tail && lo <= hi { self.f[self.queue[self.head] as usize] } else { INF }
-    }
-}
-
 /// `out[i] = min_j max(|i − j|, f[j])` along one line; `queue` is scratch of at least `f.len()`.
 ///
 /// With `g = out[i − 1]`, the answer for `i` is the first of `g − 1, g, g + 1` whose window
 /// `[i − r, i + r]` holds a value ≤ r. The window of radius `g − 1` (the core) only moves forward
-/// from one `i` to the next, so a sliding-window minimum serves it; the two larger candidates add
-/// single elements at its ends.
+/// from one `i` to the next, so a monotone queue (a sliding-window minimum) serves it; the two larger
+/// candidates add single elements at its ends.
 pub fn transform_line(f: &[u8], out: &mut [u8], queue: &mut [u32]) {
-    let n = f.len() as i64;
+    let n = f.len();
     if n == 0 {
         return;
     }
@@ -64,27 +33,46 @@ pub fn transform_line(f: &[u8], out: &mut [u8], queue: &mut [u32]) {
         out.fill(INF);
         return;
     }
-    let at = |j: i64| if (0..n).contains(&j) { f[j as usize] } else { INF };
     // i = 0: grow the window until it holds a small enough value.
-    let mut g: i64 = 0;
+    let mut g = 0usize;
     let mut m = f[0];
-    while (m as i64) > g && g < INF as i64 {
+    while m as usize > g && g < INF as usize {
         g += 1;
-        m = m.min(at(g));
+        if g < n {
+            m = m.min(f[g]);
+        }
     }
     out[0] = g as u8;
-    let mut window = WindowMin { f, queue, head: 0, tail: 0, next: 0 };
+    // The monotone queue of the core window: indices whose values increase from head to tail.
+    let (mut head, mut tail, mut next) = (0usize, 0usize, 0usize);
     for i in 1..n {
-        let core_r = g - 1;
-        let core =
-            if core_r >= 0 { window.min((i - core_r).max(0) as usize, (i + core_r).min(n - 1) as usize) } else { INF };
-        g = if core_r >= 0 && core as i64 <= core_r {
-            core_r
+        let core = if g >= 1 {
+            let (lo, hi) = ((i + 1).saturating_sub(g), (i + g - 1).min(n - 1));
+            while next <= hi {
+                let v = f[next];
+                while tail > head && f[queue[tail - 1] as usize] >= v {
+                    tail -= 1;
+                }
+                queue[tail] = next as u32;
+                tail += 1;
+                next += 1;
+            }
+            while head < tail && (queue[head] as usize) < lo {
+                head += 1;
+            }
+            if head < tail { f[queue[head] as usize] } else { INF }
         } else {
-            let m1 = core.min(at(i - g)).min(at(i + g));
-            if m1 as i64 <= g { g } else { (g + 1).min(INF as i64) }
+            INF
         };
-        out[i as usize] = g as u8;
+        g = if g >= 1 && (core as usize) < g {
+            g - 1
+        } else {
+            let left = if i >= g { f[i - g] } else { INF };
+            let right = if i + g < n { f[i + g] } else { INF };
+            // 1-Lipschitz: if radius g fails, g + 1 holds.
+            if core.min(left).min(right) as usize <= g { g } else { (g + 1).min(INF as usize) }
+        };
+        out[i] = g as u8;
     }
 }
 
@@ -150,12 +138,13 @@ pub fn transform_3d(field: &mut [u8], dims: [usize; 3]) {
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
 
     fn brute_3d(f: &[u8], dims: [usize; 3]) -> Vec<u8> {
-        let [nx, ny, nz] = dims;
+        let [nx, ny, _] = dims;
         let mut out = vec![0u8; f.len()];
         for v in 0..f.len() {
             let (vx, vy, vz) = ((v % nx) as i64, ((v / nx) % ny) as i64, (v / (nx * ny)) as i64);

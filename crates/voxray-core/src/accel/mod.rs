@@ -97,27 +97,26 @@ impl Coding {
         // §3.2.2: chessboard distance of every empty voxel to the nearest non-empty one.
         let mut leap: Vec<u8> = op.par_iter().map(|&q| if q != 0 { 0 } else { INF }).collect();
         transform_3d(&mut leap, dims);
-        // §4.4.3 wavefront: distance of every non-empty voxel to the nearest empty one.
-        let mut inside: Vec<u8> = op.par_iter().map(|&q| if q == 0 { 0 } else { INF }).collect();
-        transform_3d(&mut inside, dims);
+        // §4.4.2 start / §4.4.3 wavefront: distance of every non-empty voxel to the nearest empty one
+        // (the Taylor encoder folds it into its own transform).
+        let inside = || {
+            let mut inside: Vec<u8> = op.par_iter().map(|&q| if q == 0 { 0 } else { INF }).collect();
+            transform_3d(&mut inside, dims);
+            inside
+        };
+        let brute_start = matches!(encoder, Encoder::Brute | Encoder::Dir26).then(inside);
         let distance_ms = t.elapsed().as_secs_f64() * 1e3;
 
         let t = Instant::now();
-        let coherence = match encoder {
-            Encoder::None => vec![0u8; op.len()],
-            Encoder::Taylor => edc::taylor::encode(opacity, bound),
-            Encoder::Brute => edc::brute::encode(opacity, &inside, bound, edc::brute::Directions::All),
-            Encoder::Dir26 => edc::brute::encode(opacity, &inside, bound, edc::brute::Directions::Axes26),
+        let coherence = match (encoder, &brute_start) {
+            (Encoder::Taylor, _) => edc::taylor::encode(opacity, bound),
+            (Encoder::Brute, Some(start)) => edc::brute::encode(opacity, start, bound, edc::brute::Directions::All),
+            (Encoder::Dir26, Some(start)) => edc::brute::encode(opacity, start, bound, edc::brute::Directions::Axes26),
+            _ => vec![0u8; op.len()],
         };
         let codes: Vec<u8> = (0..op.len())
             .into_par_iter()
-            .map(|i| {
-                if op[i] == 0 {
-                    leap[i].min(MAX_DISTANCE)
-                } else {
-                    NON_EMPTY | coherence[i].min(inside[i]).min(MAX_DISTANCE)
-                }
-            })
+            .map(|i| if op[i] == 0 { leap[i].min(MAX_DISTANCE) } else { NON_EMPTY | coherence[i].min(MAX_DISTANCE) })
             .collect();
         let edc_ms = t.elapsed().as_secs_f64() * 1e3;
         let (non_empty, sum) = codes

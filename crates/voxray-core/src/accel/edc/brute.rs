@@ -168,7 +168,7 @@ pub fn encode(opacity: &OpacityVolume, inside: &[u8], err_max: f64, dirs: Direct
                 while d > 1 && !distance_passes(&field, a, d, limit, dirs) {
                     d -= 1;
                 }
-                slab[x + y * nx] = d.max(1) as u8;
+                slab[x + y * nx] = d as u8; // 1 ≤ d ≤ inside[i] ≤ 127
             }
         }
     });

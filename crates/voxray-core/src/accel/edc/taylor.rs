@@ -108,31 +108,34 @@ pub fn radius(m: f32, err_max: f64) -> u8 {
     l.clamp(0.0, MAX_DISTANCE as f64) as u8
 }
 
-/// The minimum over each voxel's 3×3×3 neighbourhood (clamped at the border), separably.
+/// The minimum over each voxel's 3×3×3 neighbourhood (clamped at the border), separably: along x
+/// within rows, along y within slabs, along z across slabs.
 fn erode(field: &[u8], dims: [usize; 3]) -> Vec<u8> {
     let [nx, ny, nz] = dims;
-    let strides = [1, nx, nx * ny];
-    let mut cur = field.to_vec();
-    for (axis, &stride) in strides.iter().enumerate() {
-        let n = dims[axis];
-        let src = cur.clone();
-        cur.par_chunks_mut(nx * ny).enumerate().for_each(|(z, slab)| {
-            for (j, o) in slab.iter_mut().enumerate() {
-                let i = z * nx * ny + j;
-                let c = (i / stride) % n;
-                let mut m = src[i];
-                if c > 0 {
-                    m = m.min(src[i - stride]);
-                }
-                if c + 1 < n {
-                    m = m.min(src[i + stride]);
-                }
-                *o = m;
+    let plane = nx * ny;
+    let min3 = |a: u8, b: u8, c: u8| a.min(b).min(c);
+    let mut a = vec![0u8; field.len()];
+    a.par_chunks_mut(nx).zip(field.par_chunks(nx)).for_each(|(o, r)| {
+        for x in 0..nx {
+            o[x] = min3(r[x.saturating_sub(1)], r[x], r[(x + 1).min(nx - 1)]);
+        }
+    });
+    let mut b = vec![0u8; field.len()];
+    b.par_chunks_mut(plane).zip(a.par_chunks(plane)).for_each(|(o, s)| {
+        for y in 0..ny {
+            let (lo, mid, hi) = (y.saturating_sub(1) * nx, y * nx, (y + 1).min(ny - 1) * nx);
+            for x in 0..nx {
+                o[mid + x] = min3(s[lo + x], s[mid + x], s[hi + x]);
             }
-        });
-    }
-    let _ = nz;
-    cur
+        }
+    });
+    a.par_chunks_mut(plane).enumerate().for_each(|(z, o)| {
+        let (lo, mid, hi) = (z.saturating_sub(1) * plane, z * plane, (z + 1).min(nz - 1) * plane);
+        for i in 0..plane {
+            o[i] = min3(b[lo + i], b[mid + i], b[hi + i]);
+        }
+    });
+    a
 }
 
 /// Rays read the trilinear interpolant, whose curvature along an oblique line inside one cell comes
@@ -142,16 +145,23 @@ fn erode(field: &[u8], dims: [usize; 3]) -> Vec<u8> {
 /// shows 1 is not enough there and this is.
 const TRILINEAR_FACTOR: f32 = 1.5;
 
-/// Coherence distances of every voxel (before the cap by the distance to the nearest empty voxel).
+/// Coherence distances of every voxel, already capped by the distance to the nearest empty voxel.
 pub fn encode(opacity: &OpacityVolume, err_max: f64) -> Vec<u8> {
     // Pass 1 (eq. 4.18): a radius per voxel from its local second differences.
     let m = second_derivative_bound(opacity);
     let field: Vec<u8> = m.par_iter().map(|&m| radius(TRILINEAR_FACTOR * m, err_max)).collect();
     // A segment of length r from v crosses cells whose corners lie within r of v: take each voxel's
     // radius as the smallest in its 3×3×3 neighbourhood, so the fill below covers them all.
-    let field = erode(&field, opacity.dims());
+    let mut field = erode(&field, opacity.dims());
+    // The wavefront initialisation (distance to the nearest empty voxel) rides along: the transform
+    // of a pointwise minimum is the minimum of the transforms, and the distance to the empty set is
+    // the transform of 0 on it. So empty voxels get radius 0 and one transform does both.
+    field.par_iter_mut().zip(opacity.opacity().par_iter()).for_each(|(l, &q)| {
+        if q == 0 {
+            *l = 0;
+        }
+    });
     // Pass 2: the flood fill, as an exact min–max transform.
-    let mut field = field;
     transform_3d(&mut field, opacity.dims());
     field
 }
