@@ -69,6 +69,23 @@ proptest! {
         prop_assert!(b.stats.samples <= a.stats.samples);
     }
 
+    /// On random volumes too, the 26-direction search never finds less coherence than the full one
+    /// (its directions are a subset, with the same start rule).
+    #[test]
+    fn dir26_never_below_brute_on_random_volumes(
+        dims in (3usize..9, 3usize..9, 3usize..9),
+        cells in proptest::collection::vec(prop_oneof![1 => Just(0u16), 3 => 20000u16..24000], 1..60),
+    ) {
+        let o = random_volume([dims.0, dims.1, dims.2], &cells);
+        let b = coherence(&Coding::build(&o, Encoder::Brute, 0.015));
+        let d = coherence(&Coding::build(&o, Encoder::Dir26, 0.015));
+        for (i, (bi, di)) in b.iter().zip(&d).enumerate() {
+            if let (Some(bi), Some(di)) = (bi, di) {
+                prop_assert!(di >= bi, "voxel {}: dir26 {} < brute {}", i, di, bi);
+            }
+        }
+    }
+
     /// The interval contract: contiguous, inside the ray's samples, no non-zero sample inside Empty.
     #[test]
     fn intervals_keep_their_contract(

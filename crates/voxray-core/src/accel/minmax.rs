@@ -190,6 +190,16 @@ mod tests {
     }
 
     #[test]
+    fn longer_lines_in_every_pass() {
+        let dims = [17, 11, 9];
+        let n = dims.iter().product::<usize>();
+        let f: Vec<u8> = (0..n).map(|i| if (i * 2654435761) % 97 < 7 { (i % 5) as u8 } else { INF }).collect();
+        let mut g = f.clone();
+        transform_3d(&mut g, dims);
+        assert_eq!(g, brute_3d(&f, dims));
+    }
+
+    #[test]
     fn line_distance_to_a_point() {
         let mut f = vec![INF; 9];
         f[3] = 0;
