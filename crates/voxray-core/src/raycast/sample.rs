@@ -107,12 +107,48 @@ impl<'a> Sampler<'a> {
         p.x as usize + p.y as usize * self.stride_y + p.z as usize * self.stride_z
     }
 
-    /// Central-difference gradient of the opacity, in index space (per voxel), taps one voxel
-    /// either side on each axis, clamped at the border.
+    /// Central-difference gradient of the opacity, in index space (per voxel): taps one voxel
+    /// either side on each axis, `(f(p + e) − f(p − e)) / 2` of the trilinear field, clamped at the
+    /// border.
+    ///
+    /// Away from the border the six taps share voxels: along x, `f(p ± eₓ)` are blends of the same
+    /// bilinear (y, z) interpolants `B(i − 1) … B(i + 2)` of four voxel layers, so
+    /// `gₓ = ((1 − fₓ)(B(i+1) − B(i−1)) + fₓ(B(i+2) − B(i))) / 2` — the same quantity in 32 voxel
+    /// reads instead of 48, equal up to float rounding. Cells at the border take the six taps.
     #[inline]
     pub fn gradient(&self, p: Vec3) -> Vec3 {
+        if self.interpolation == Interpolation::Trilinear {
+            let p = p.clamp(Vec3::ZERO, self.max);
+            let i = [p.x as usize, p.y as usize, p.z as usize];
+            if (0..3).all(|a| i[a] >= 1 && i[a] + 2 < self.dims[a]) {
+                return self.gradient_interior(i, p - Vec3::new(i[0] as f32, i[1] as f32, i[2] as f32));
+            }
+        }
         let g = |e: Vec3| self.opacity(p + e) - self.opacity(p - e);
         Vec3::new(g(Vec3::X), g(Vec3::Y), g(Vec3::Z)) * 0.5
+    }
+
+    /// [`Sampler::gradient`] for a cell `i` at least one voxel from every face, fractions `f`.
+    #[inline(always)]
+    fn gradient_interior(&self, i: [usize; 3], f: Vec3) -> Vec3 {
+        let o = self.opacity;
+        let strides = [1usize, self.stride_y, self.stride_z];
+        let base = i[0] + i[1] * self.stride_y + i[2] * self.stride_z;
+        let lerp = |a: f32, b: f32, t: f32| a + t * (b - a);
+        // Along `axis`: the bilinear interpolant over the two other axes, on layer `base + k·s`.
+        let axis_gradient = |axis: usize| {
+            let (s, u, v) = (strides[axis], strides[(axis + 1) % 3], strides[(axis + 2) % 3]);
+            let (fu, fv) = (f[(axis + 1) % 3], f[(axis + 2) % 3]);
+            let layer = |k: isize| {
+                let b = (base as isize + k * s as isize) as usize;
+                let at = |d: usize| o[b + d] as f32;
+                lerp(lerp(at(0), at(u), fu), lerp(at(v), at(u + v), fu), fv)
+            };
+            let (m1, c0, c1, c2) = (layer(-1), layer(0), layer(1), layer(2));
+            let t = f[axis];
+            ((1.0 - t) * (c1 - m1) + t * (c2 - c0)) * 0.5
+        };
+        Vec3::new(axis_gradient(0), axis_gradient(1), axis_gradient(2)) * (1.0 / OPACITY_ONE)
     }
 
     /// Material colour from the opacity alone (white when colour is per voxel).
@@ -166,6 +202,31 @@ mod tests {
         assert!((s.opacity(p) - expect).abs() < 1e-6);
         let g = s.gradient(Vec3::new(1.5, 1.5, 1.5)) * OPACITY_ONE / 1000.0;
         assert!((g - Vec3::new(1.0, 2.0, 3.0)).length() < 1e-3, "{g}");
+        // An interior cell takes the shared-layer path; it must equal the six taps.
+        let six = |p: Vec3| {
+            let t = |e: Vec3| s.opacity(p + e) - s.opacity(p - e);
+            Vec3::new(t(Vec3::X), t(Vec3::Y), t(Vec3::Z)) * 0.5
+        };
+        for p in [Vec3::new(1.25, 1.5, 1.75), Vec3::new(1.0, 1.99, 1.01)] {
+            assert!((s.gradient(p) - six(p)).length() < 1e-6, "{p}");
+        }
+        // On a random field, at random positions, the shared-layer gradient equals the six taps.
+        let mut x = 12345u32;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            x
+        };
+        let op: Vec<u16> = (0..512).map(|_| (rnd() % 65536) as u16).collect();
+        let r = OpacityVolume::from_parts([8, 8, 8], op, VoxelColor::ByOpacity { semi: [0.0; 3], opaque: [1.0; 3] });
+        let s8 = Sampler::new(&r, Interpolation::Trilinear);
+        for _ in 0..500 {
+            let p = Vec3::new(rnd() as f32, rnd() as f32, rnd() as f32) / u32::MAX as f32 * 7.0;
+            let t = |e: Vec3| s8.opacity(p + e) - s8.opacity(p - e);
+            let six = Vec3::new(t(Vec3::X), t(Vec3::Y), t(Vec3::Z)) * 0.5;
+            assert!((s8.gradient(p) - six).length() < 1e-5, "{p}: {} vs {six}", s8.gradient(p));
+        }
         // Far outside clamps to the border without reading out of bounds.
         assert!(s.opacity(Vec3::splat(1e9)).is_finite());
         assert!(s.opacity(Vec3::splat(-1e9)).is_finite());
