@@ -102,6 +102,26 @@ impl Shader {
         }
     }
 
+    /// `x^shininess`: by repeated squaring for whole exponents up to 128 (the usual case, several times
+    /// cheaper than `powf`), `powf` otherwise.
+    #[inline]
+    fn specular_power(&self, x: f32) -> f32 {
+        let n = self.shininess;
+        if n.fract() == 0.0 && (0.0..=128.0).contains(&n) {
+            let (mut e, mut base, mut acc) = (n as u32, x, 1.0f32);
+            while e > 0 {
+                if e & 1 == 1 {
+                    acc *= base;
+                }
+                base *= base;
+                e >>= 1;
+            }
+            acc
+        } else {
+            x.powf(n)
+        }
+    }
+
     /// Phong at a sample. `gradient` is the opacity gradient in scene space (pointing into the
     /// material), `view` the unit direction from the sample towards the eye.
     #[inline]
@@ -131,7 +151,7 @@ impl Shader {
                 let r = n * (2.0 * ndl) - to_light;
                 let vdr = view.dot(r);
                 if vdr > 0.0 {
-                    specular += intensity * (self.ks * vdr.powf(self.shininess));
+                    specular += intensity * (self.ks * self.specular_power(vdr));
                 }
             }
         }
@@ -154,6 +174,14 @@ mod tests {
         let s = headlight().shade(Vec3::new(0.0, 0.0, -2.0), Vec3::ZERO, Vec3::Z);
         assert!((s.diffuse - Vec3::splat(0.9)).length() < 1e-6);
         assert!((s.specular - Vec3::splat(0.3)).length() < 1e-6);
+    }
+
+    #[test]
+    fn whole_exponents_match_powf() {
+        let sh = headlight();
+        for x in [0.0f32, 0.3, 0.77, 0.999, 1.0] {
+            assert!((sh.specular_power(x) - x.powf(20.0)).abs() < 1e-6, "{x}");
+        }
     }
 
     #[test]
