@@ -31,7 +31,7 @@ pub struct CompareCmd {
     /// Gain applied to |a − b| in the error image.
     #[arg(long, default_value_t = 10.0)]
     gain: f32,
-    /// Timed frames per method (medians are reported) after one warm-up each.
+    /// Timed frames per method, alternating a and b (medians are reported), after one warm-up each.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=1000))]
     frames: u32,
     /// Print the figures as one JSON object.
@@ -39,18 +39,30 @@ pub struct CompareCmd {
     json: bool,
 }
 
-/// Renders `frames` timed frames after a warm-up and returns the last with the median time.
-fn timed(scene: &raycast::Scene, cam: &voxray_core::camera::Camera, w: usize, h: usize, frames: u32) -> Frame {
-    let mut f = raycast::render(scene, cam, w, h);
-    let mut times: Vec<f64> = (0..frames)
-        .map(|_| {
-            f = raycast::render(scene, cam, w, h);
-            f.stats.time_ms
-        })
-        .collect();
-    times.sort_by(f64::total_cmp);
-    f.stats.time_ms = times[times.len() / 2];
-    f
+/// Renders both scenes `frames` times each, alternating a and b so machine noise hits both alike,
+/// after one warm-up each; returns the last frame of each with its median time.
+fn timed_pair(
+    a: &raycast::Scene,
+    b: &raycast::Scene,
+    cam: &voxray_core::camera::Camera,
+    (w, h): (usize, usize),
+    frames: u32,
+) -> (Frame, Frame) {
+    let (mut fa, mut fb) = (raycast::render(a, cam, w, h), raycast::render(b, cam, w, h));
+    let (mut ta, mut tb) = (Vec::new(), Vec::new());
+    for _ in 0..frames {
+        fa = raycast::render(a, cam, w, h);
+        ta.push(fa.stats.time_ms);
+        fb = raycast::render(b, cam, w, h);
+        tb.push(fb.stats.time_ms);
+    }
+    let median = |mut t: Vec<f64>| {
+        t.sort_by(f64::total_cmp);
+        t[t.len() / 2]
+    };
+    fa.stats.time_ms = median(ta);
+    fb.stats.time_ms = median(tb);
+    (fa, fb)
 }
 
 /// Runs `voxray compare`.
@@ -67,8 +79,7 @@ pub fn run(cmd: CompareCmd) -> Result<()> {
         let view = job.views(probe.center(), probe.radius()).into_iter().next().context("no view to render")?;
         let sa = ja.scene(&input.volume, &pa.opacity, pa.coding.as_ref(), &view.lights);
         let sb = jb.scene(&input.volume, &pb.opacity, pb.coding.as_ref(), &view.lights);
-        let fa = timed(&sa, &view.camera, w, h, cmd.frames);
-        let fb = timed(&sb, &view.camera, w, h, cmd.frames);
+        let (fa, fb) = timed_pair(&sa, &sb, &view.camera, (w, h), cmd.frames);
         let err = error_percent(&fa.image, &fb.image);
         let path = |s: &str| {
             let stem = cmd.output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
