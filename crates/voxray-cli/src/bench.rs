@@ -10,7 +10,7 @@ use voxray_core::raycast;
 
 use crate::args::{InputArgs, RenderArgs};
 use crate::progress::Progress;
-use crate::setup::{self, Job};
+use crate::setup;
 
 /// Options of `voxray bench`.
 #[derive(Args, Debug)]
@@ -35,14 +35,11 @@ fn median(v: &mut [f64]) -> f64 {
 
 /// Runs `voxray bench`.
 pub fn run(cmd: BenchCmd) -> Result<()> {
-    let scene_def = setup::bench_scene(&cmd.input)?;
-    let input = setup::load_input(&cmd.input, scene_def)?;
-    let job = Job::new(&cmd.render, &cmd.input, scene_def, &input)?;
+    let (scene_def, input, job) = setup::open(&cmd.input, &cmd.render)?;
     let (w, h) = job.size;
     setup::with_threads(job.threads(), || -> Result<()> {
         let prep = job.prepare(&input.volume);
-        let probe = job.scene(&input.volume, &prep.opacity, None, &[]);
-        let views = job.views(probe.center(), probe.radius());
+        let views = job.views_of(&input.volume, &prep.opacity);
         let scenes: Vec<_> =
             views.iter().map(|v| job.scene(&input.volume, &prep.opacity, prep.coding.as_ref(), &v.lights)).collect();
         let frames = cmd.frames as usize;

@@ -10,7 +10,7 @@ use voxray_core::image::{difference, error_percent};
 use voxray_core::raycast::{self, Frame};
 
 use crate::args::{InputArgs, RenderArgs};
-use crate::setup::{self, Job, parse_method};
+use crate::setup::{self, parse_method};
 
 /// Options of `voxray compare`.
 #[derive(Args, Debug)]
@@ -67,16 +67,13 @@ fn timed_pair(
 
 /// Runs `voxray compare`.
 pub fn run(cmd: CompareCmd) -> Result<()> {
-    let scene_def = setup::bench_scene(&cmd.input)?;
-    let input = setup::load_input(&cmd.input, scene_def)?;
-    let job = Job::new(&cmd.render, &cmd.input, scene_def, &input)?;
+    let (scene_def, input, job) = setup::open(&cmd.input, &cmd.render)?;
     let (ma, mb) = (parse_method(&cmd.method_a)?, parse_method(&cmd.method_b)?);
     let (w, h) = job.size;
     setup::with_threads(job.threads(), || -> Result<()> {
         let (ja, jb) = (job.with_method(ma), job.with_method(mb));
         let (pa, pb) = (ja.prepare(&input.volume), jb.prepare(&input.volume));
-        let probe = job.scene(&input.volume, &pa.opacity, None, &[]);
-        let view = job.views(probe.center(), probe.radius()).into_iter().next().context("no view to render")?;
+        let view = job.views_of(&input.volume, &pa.opacity).into_iter().next().context("no view to render")?;
         let sa = ja.scene(&input.volume, &pa.opacity, pa.coding.as_ref(), &view.lights);
         let sb = jb.scene(&input.volume, &pb.opacity, pb.coding.as_ref(), &view.lights);
         let (fa, fb) = timed_pair(&sa, &sb, &view.camera, (w, h), cmd.frames);

@@ -9,7 +9,7 @@ use serde_json::json;
 use voxray_core::accel::Coding;
 
 use crate::args::{InputArgs, RenderArgs};
-use crate::setup::{self, Job};
+use crate::setup;
 
 /// Options of `voxray encode`.
 #[derive(Args, Debug)]
@@ -28,9 +28,7 @@ pub struct EncodeCmd {
 
 /// Runs `voxray encode`.
 pub fn run(cmd: EncodeCmd) -> Result<()> {
-    let scene_def = setup::bench_scene(&cmd.input)?;
-    let input = setup::load_input(&cmd.input, scene_def)?;
-    let job = Job::new(&cmd.render, &cmd.input, scene_def, &input)?;
+    let (scene_def, input, job) = setup::open(&cmd.input, &cmd.render)?;
     setup::with_threads(job.threads(), || -> Result<()> {
         let filtered = job.diffusion(&input.volume).map(|d| voxray_core::filter::diffuse(&input.volume, &d));
         let volume = filtered.as_ref().unwrap_or(&input.volume);

@@ -9,7 +9,7 @@ use voxray_core::raycast;
 
 use crate::args::{InputArgs, RenderArgs};
 use crate::progress::Progress;
-use crate::setup::{self, Job};
+use crate::setup;
 
 /// Options of `voxray render`.
 #[derive(Args, Debug)]
@@ -31,16 +31,12 @@ pub struct RenderCmd {
 
 /// Runs `voxray render`.
 pub fn run(cmd: RenderCmd) -> Result<()> {
-    let scene_def = setup::bench_scene(&cmd.input)?;
-    let input = setup::load_input(&cmd.input, scene_def)?;
-    let job = Job::new(&cmd.render, &cmd.input, scene_def, &input)?;
+    let (scene_def, input, job) = setup::open(&cmd.input, &cmd.render)?;
     let (w, h) = job.size;
     setup::with_threads(job.threads(), || -> Result<()> {
         let prep = job.prepare(&input.volume);
         let (opacity, classify_ms) = (&prep.opacity, prep.classify_ms);
-        // Cameras need the volume's place in the scene, which does not depend on the lights.
-        let probe = job.scene(&input.volume, opacity, None, &[]);
-        let views = job.views(probe.center(), probe.radius());
+        let views = job.views_of(&input.volume, opacity);
         let mut frames = Vec::new();
         for v in &views {
             let scene = job.scene(&input.volume, opacity, prep.coding.as_ref(), &v.lights);

@@ -28,6 +28,14 @@ pub struct Input {
     pub is_phantom: bool,
 }
 
+/// Everything a subcommand starts from: the `--scene` (if any), the loaded input and the job.
+pub fn open(input: &InputArgs, render: &RenderArgs) -> Result<(Option<&'static BenchScene>, Input, Job)> {
+    let scene = bench_scene(input)?;
+    let loaded = load_input(input, scene)?;
+    let job = Job::new(render, input, scene, &loaded)?;
+    Ok((scene, loaded, job))
+}
+
 /// The scene named by `--scene`, if any.
 pub fn bench_scene(input: &InputArgs) -> Result<Option<&'static BenchScene>> {
     input.scene.as_deref().map(scenes::find).transpose()
@@ -275,6 +283,13 @@ impl Job {
             Some(c) => scene.with_coding(c),
             None => scene,
         }
+    }
+
+    /// The views of the job for a classified volume (cameras need the volume's place in the scene,
+    /// which does not depend on the lights).
+    pub fn views_of(&self, volume: &Volume, opacity: &voxray_core::transfer::OpacityVolume) -> Vec<ViewJob> {
+        let probe = self.scene(volume, opacity, None, &[]);
+        self.views(probe.center(), probe.radius())
     }
 
     /// The same job with another method.
