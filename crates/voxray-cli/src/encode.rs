@@ -28,7 +28,7 @@ pub struct EncodeCmd {
 
 /// Runs `voxray encode`.
 pub fn run(cmd: EncodeCmd) -> Result<()> {
-    let (scene_def, input, job) = setup::open(&cmd.input, &cmd.render)?;
+    let (_, input, job) = setup::open(&cmd.input, &cmd.render)?;
     setup::with_threads(job.threads(), || -> Result<()> {
         let filtered = job.diffusion(&input.volume).map(|d| voxray_core::filter::diffuse(&input.volume, &d));
         let volume = filtered.as_ref().unwrap_or(&input.volume);

@@ -31,7 +31,7 @@ pub struct RenderCmd {
 
 /// Runs `voxray render`.
 pub fn run(cmd: RenderCmd) -> Result<()> {
-    let (scene_def, input, job) = setup::open(&cmd.input, &cmd.render)?;
+    let (_, input, job) = setup::open(&cmd.input, &cmd.render)?;
     let (w, h) = job.size;
     setup::with_threads(job.threads(), || -> Result<()> {
         let prep = job.prepare(&input.volume);
