@@ -25,12 +25,60 @@ pub struct BenchCmd {
     /// Print one JSON object per measurement.
     #[arg(long)]
     json: bool,
+    /// Also measure the resampling bound: the reference method's reads and interpolations alone
+    /// (no shading, compositing or early termination) against the full reference kernel with early
+    /// termination off, both in ns per sample per core.
+    #[arg(long)]
+    bound: bool,
 }
 
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+}
+
+/// Prints the resampling bound and the full kernel's cost per sample (`--bound`).
+#[allow(clippy::too_many_arguments)]
+fn bound_report(
+    job: &crate::setup::Job,
+    volume: &voxray_core::Volume,
+    opacity: &voxray_core::transfer::OpacityVolume,
+    view: &crate::setup::ViewJob,
+    (w, h): (usize, usize),
+    frames: usize,
+    json: bool,
+    name: &str,
+) {
+    let mut exact = job.with_method(voxray_core::raycast::Method::Reference);
+    exact.settings.early_termination = 1.0;
+    let scene = exact.scene(volume, opacity, None, &view.lights);
+    let camera = &view.camera;
+    let threads = rayon::current_num_threads() as f64;
+    let (mut bound, mut full) = (Vec::new(), Vec::new());
+    let mut samples = 0;
+    for _ in 0..=frames {
+        let (n, ms) = raycast::resample_bound(&scene, camera, w, h);
+        bound.push(ms * 1e6 * threads / n.max(1) as f64);
+        let f = raycast::render(&scene, camera, w, h);
+        full.push(f.stats.time_ms * 1e6 * threads / f.stats.samples.max(1) as f64);
+        samples = n;
+    }
+    // The first of each is the warm-up.
+    let (b, f) = (median(&mut bound[1..].to_vec()), median(&mut full[1..].to_vec()));
+    if json {
+        println!(
+            "{}",
+            json!({"scene": name, "size": w, "bound_ns_per_sample": b, "kernel_ns_per_sample": f,
+                   "kernel_over_bound": f / b, "samples": samples, "threads": threads})
+        );
+    } else {
+        println!(
+            "{name} {w}×{h}: resampling bound {b:.1} ns/sample/core, full reference kernel (no early termination) \
+             {f:.1} ns/sample/core: {:.2}× the bound, {samples} samples",
+            f / b
+        );
+    }
 }
 
 /// Runs `voxray bench`.
@@ -67,6 +115,9 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         let name = scene_def.map(|s| s.name.to_string()).unwrap_or_else(|| input.label.clone());
         let view = format!("{:?}", job.view).to_lowercase();
         let threads = rayon::current_num_threads();
+        if cmd.bound {
+            bound_report(&job, &input.volume, &prep.opacity, &views[0], (w, h), frames, cmd.json, &name);
+        }
         if cmd.json {
             let o = json!({
                 "scene": name, "view": view, "size": w, "width": w, "height": h, "method": job.settings.method.name(),

@@ -116,6 +116,17 @@ fn bench_json_has_the_stable_fields() {
 }
 
 #[test]
+fn bench_bound_reports_cost_per_sample() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = ok(dir.path(), &["bench", "--phantom-size", "32", "--size", "32", "--frames", "1", "--bound", "--json"]);
+    let first: serde_json::Value = serde_json::from_str(out.lines().next().unwrap()).unwrap();
+    for key in ["bound_ns_per_sample", "kernel_ns_per_sample", "kernel_over_bound", "samples"] {
+        assert!(first.get(key).is_some(), "bench --bound --json lacks '{key}': {out}");
+    }
+    assert!(first["samples"].as_u64().unwrap() > 0);
+}
+
+#[test]
 fn scenes_render_from_the_shared_data() {
     let Some(data) = shared_data() else { return };
     let dir = tempfile::tempdir().unwrap();

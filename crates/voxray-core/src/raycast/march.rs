@@ -314,6 +314,25 @@ impl<'a> Kernel<'a> {
         [c.x, c.y, c.z, 1.0 - acc.transparency]
     }
 
+    /// The bare resampling work of one ray: every sample's opacity and, where it is non-zero, its
+    /// gradient — the reads and interpolations the reference method does, without shading,
+    /// compositing or early termination. Returns (samples, a checksum that keeps the work alive).
+    pub fn resample_only(&self, ray: &Ray) -> (u64, f32) {
+        let (m, b) = self.index_from_scene;
+        let (origin, dir) = (m * ray.origin + b, m * ray.dir);
+        let Some((k0, k1)) = self.sample_range(origin, dir, ray) else { return (0, 0.0) };
+        let (o, d, step) = (origin.as_vec3(), dir.as_vec3(), self.step as f32);
+        let mut sum = 0.0f32;
+        for k in k0..=k1 {
+            let p = o + d * (k as f32 * step);
+            let alpha = self.sampler.opacity(p);
+            if alpha > 0.0 {
+                sum += alpha + self.sampler.gradient(p).x;
+            }
+        }
+        ((k1 - k0 + 1) as u64, sum)
+    }
+
     /// The intervals one ray is cut into, from its first sample to its last (no early termination):
     /// for testing the interval contract.
     pub fn intervals(&self, ray: &Ray) -> Vec<(i64, Interval)> {

@@ -228,6 +228,34 @@ pub fn render(scene: &Scene, camera: &Camera, width: usize, height: usize) -> Fr
     render_with_progress(scene, camera, width, height, &|_, _| {})
 }
 
+/// The bound a render cannot beat: the same rays and sample positions as the reference method,
+/// doing only the voxel reads and interpolation a sample needs (the 8-voxel trilinear gather and,
+/// where opacity is non-zero, the gradient taps), in the same tiles and threads. Returns
+/// (samples, milliseconds).
+pub fn resample_bound(scene: &Scene, camera: &Camera, width: usize, height: usize) -> (u64, f64) {
+    let start = Instant::now();
+    let kernel = march::Kernel::new(scene);
+    let tiles_x = width.div_ceil(TILE);
+    let total = tiles_x * height.div_ceil(TILE);
+    let (samples, sum) = (0..total)
+        .into_par_iter()
+        .map(|t| {
+            let (x0, y0) = ((t % tiles_x) * TILE, (t / tiles_x) * TILE);
+            let (mut n, mut sum) = (0u64, 0.0f32);
+            for y in y0..(y0 + TILE).min(height) {
+                for x in x0..(x0 + TILE).min(width) {
+                    let (k, s) = kernel.resample_only(&camera.ray(x, y, width, height));
+                    n += k;
+                    sum += s;
+                }
+            }
+            (n, sum)
+        })
+        .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
+    std::hint::black_box(sum);
+    (samples, start.elapsed().as_secs_f64() * 1e3)
+}
+
 /// [`render`], calling `progress(tiles_done, tiles_total)` as tiles finish (from any thread).
 pub fn render_with_progress(
     scene: &Scene,
