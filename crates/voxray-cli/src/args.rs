@@ -145,6 +145,11 @@ pub struct InputArgs {
     #[arg(long, value_name = "FIRST,LAST")]
     pub raw_series: Option<String>,
 
+    /// Resample the loaded volume onto X,Y,Z voxels over the same world box (trilinear): for
+    /// scaling studies and quick previews.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_dims)]
+    pub resample: Option<[usize; 3]>,
+
     /// Largest volume (voxel bytes) a file may make voxray allocate.
     #[arg(long, value_name = "SIZE", default_value = "8G", value_parser = parse_bytes)]
     pub max_memory: u64,

@@ -58,8 +58,22 @@ fn parse_scalar_type(s: &str) -> Result<ScalarType> {
     })
 }
 
-/// Loads the input: a file or DICOM directory, a raw file or series, a scene's file, or the phantom.
+/// Loads the input (see [`load_raw_input`]) and applies `--resample`.
 pub fn load_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input> {
+    let mut input = load_raw_input(args, scene)?;
+    if let Some(dims) = args.resample {
+        let bytes = dims.iter().map(|&d| d as u128).product::<u128>() * input.volume.scalar_type().size() as u128;
+        if bytes > args.max_memory as u128 {
+            bail!("--resample {dims:?} needs {bytes} bytes, more than --max-memory {}", args.max_memory);
+        }
+        input.volume = input.volume.resampled(dims).context("--resample")?;
+        input.label = format!("{} resampled to {}×{}×{}", input.label, dims[0], dims[1], dims[2]);
+    }
+    Ok(input)
+}
+
+/// Loads the input: a file or DICOM directory, a raw file or series, a scene's file, or the phantom.
+fn load_raw_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input> {
     let opts = ReadOptions { max_bytes: args.max_memory };
     let path: PathBuf = match (&args.input, scene) {
         (Some(p), _) => p.clone(),

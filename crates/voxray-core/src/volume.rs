@@ -396,6 +396,57 @@ impl Volume {
     pub fn index_from_world(&self, pos_in_world: DVec3) -> DVec3 {
         self.world_from_index_linear().inverse() * (pos_in_world - self.origin)
     }
+    /// The same world box sampled on `dims` voxels by trilinear interpolation of the stored values
+    /// (rounded and clamped for integer types): for scaling studies and previews.
+    pub fn resampled(&self, dims: [usize; 3]) -> Result<Volume, VolumeError> {
+        use rayon::prelude::*;
+        if dims.contains(&0) {
+            return Err(VolumeError::ZeroDim(dims));
+        }
+        let src = self.dims;
+        let scale: [f64; 3] =
+            std::array::from_fn(|a| if dims[a] > 1 { (src[a] - 1) as f64 / (dims[a] - 1) as f64 } else { 0.0 });
+        let at = |x: usize, y: usize, z: usize| self.scalars.get_f64(self.index(x, y, z));
+        let plane = dims[0] * dims[1];
+        let values: Vec<f64> = (0..plane * dims[2])
+            .into_par_iter()
+            .map(|i| {
+                let q = [i % dims[0], (i / dims[0]) % dims[1], i / plane];
+                let p: [f64; 3] = std::array::from_fn(|a| q[a] as f64 * scale[a]);
+                let i0: [usize; 3] = std::array::from_fn(|a| (p[a] as usize).min(src[a] - 1));
+                let i1: [usize; 3] = std::array::from_fn(|a| (i0[a] + 1).min(src[a] - 1));
+                let f: [f64; 3] = std::array::from_fn(|a| p[a] - i0[a] as f64);
+                let lerp = |a: f64, b: f64, t: f64| a + t * (b - a);
+                let x00 = lerp(at(i0[0], i0[1], i0[2]), at(i1[0], i0[1], i0[2]), f[0]);
+                let x10 = lerp(at(i0[0], i1[1], i0[2]), at(i1[0], i1[1], i0[2]), f[0]);
+                let x01 = lerp(at(i0[0], i0[1], i1[2]), at(i1[0], i0[1], i1[2]), f[0]);
+                let x11 = lerp(at(i0[0], i1[1], i1[2]), at(i1[0], i1[1], i1[2]), f[0]);
+                lerp(lerp(x00, x10, f[1]), lerp(x01, x11, f[1]), f[2])
+            })
+            .collect();
+        macro_rules! int {
+            ($t:ty, $v:ident) => {
+                Scalars::$v(values.iter().map(|&v| v.round().clamp(<$t>::MIN as f64, <$t>::MAX as f64) as $t).collect())
+            };
+        }
+        let scalars = match self.scalar_type() {
+            ScalarType::U8 => int!(u8, U8),
+            ScalarType::I8 => int!(i8, I8),
+            ScalarType::U16 => int!(u16, U16),
+            ScalarType::I16 => int!(i16, I16),
+            ScalarType::U32 => int!(u32, U32),
+            ScalarType::I32 => int!(i32, I32),
+            ScalarType::U64 => int!(u64, U64),
+            ScalarType::I64 => int!(i64, I64),
+            ScalarType::F32 => Scalars::F32(values.iter().map(|&v| v as f32).collect()),
+            ScalarType::F64 => Scalars::F64(values),
+        };
+        let spacing: [f64; 3] =
+            std::array::from_fn(|a| if dims[a] > 1 { self.spacing[a] * scale[a] } else { self.spacing[a] });
+        let rows = [0, 1, 2].map(|r| [0, 1, 2].map(|c| self.direction.col(c)[r]));
+        Volume::new(dims, scalars, spacing, self.origin.to_array(), rows, self.scaling)
+    }
+
     /// The placement alone, detached from the voxels.
     pub fn geometry(&self) -> Geometry {
         Geometry { dims: self.dims, world_from_index: self.world_from_index_linear(), origin: self.origin }
@@ -474,6 +525,23 @@ mod tests {
         assert!(v.with_geometry([1.0; 3], [0.0; 3], [[1.0, 0.0, 0.0]; 3]).is_err());
         let nan = Volume::from_scalars([2, 1, 1], Scalars::F32(vec![0.0, f32::NAN]));
         assert_eq!(nan, Err(VolumeError::NonFinite { index: 1, x: 1, y: 0, z: 0 }));
+    }
+
+    #[test]
+    fn resampling_keeps_the_box_and_a_linear_field() {
+        let v = Volume::new(
+            [5, 3, 2],
+            Scalars::F32((0..30).map(|i| ((i % 5) * 10) as f32).collect()),
+            [2.0, 1.0, 3.0],
+            [1.0, 2.0, 3.0],
+            IDENTITY_ROWS,
+            ValueScaling::IDENTITY,
+        )
+        .unwrap();
+        let r = v.resampled([9, 3, 2]).unwrap();
+        assert_eq!(r.world_bounds(), v.world_bounds());
+        // x·10 at half-voxel steps is 0, 5, 10, …
+        assert_eq!(r.scalars().get_f64(3), 15.0);
     }
 
     #[test]
