@@ -49,11 +49,17 @@ const DIRECTIONS: [[i64; 3]; 13] = [
 /// The bound `M` of the module doc at every voxel: `max_u |f(x + u) − 2f(x) + f(x − u)|`, neighbours
 /// clamped at the border.
 pub fn second_derivative_bound(opacity: &OpacityVolume) -> Vec<f32> {
+    let scale = 1.0 / crate::transfer::OPACITY_ONE;
+    map_bound(opacity, |m| m as f32 * scale)
+}
+
+/// `f(M)` at every voxel, with `M` in quantised opacity units (see [`second_derivative_bound`]),
+/// without storing `M` itself.
+fn map_bound<T: Copy + Default + Send + Sync>(opacity: &OpacityVolume, f: impl Fn(i32) -> T + Sync) -> Vec<T> {
     let [nx, ny, nz] = opacity.dims();
     let op = opacity.opacity();
     let plane = nx * ny;
-    let scale = 1.0 / crate::transfer::OPACITY_ONE;
-    let mut out = vec![0f32; op.len()];
+    let mut out = vec![T::default(); op.len()];
     out.par_chunks_mut(plane).enumerate().for_each_init(
         || vec![0i32; nx],
         |m, (z, slab)| {
@@ -89,7 +95,7 @@ pub fn second_derivative_bound(opacity: &OpacityVolume) -> Vec<f32> {
                         DIRECTIONS.iter().map(|u| (at(*u) + at([-u[0], -u[1], -u[2]]) - c2).abs()).max().unwrap_or(0);
                 }
                 for (o, &v) in slab[y * nx..(y + 1) * nx].iter_mut().zip(m.iter()) {
-                    *o = v as f32 * scale;
+                    *o = f(v);
                 }
             }
         },
@@ -148,8 +154,8 @@ const TRILINEAR_FACTOR: f32 = 1.5;
 /// Coherence distances of every voxel, already capped by the distance to the nearest empty voxel.
 pub fn encode(opacity: &OpacityVolume, err_max: f64) -> Vec<u8> {
     // Pass 1 (eq. 4.18): a radius per voxel from its local second differences.
-    let m = second_derivative_bound(opacity);
-    let field: Vec<u8> = m.par_iter().map(|&m| radius(TRILINEAR_FACTOR * m, err_max)).collect();
+    let scale = TRILINEAR_FACTOR / crate::transfer::OPACITY_ONE;
+    let field: Vec<u8> = map_bound(opacity, |m| radius(m as f32 * scale, err_max));
     // A segment of length r from v crosses cells whose corners lie within r of v: take each voxel's
     // radius as the smallest in its 3×3×3 neighbourhood, so the fill below covers them all.
     let mut field = erode(&field, opacity.dims());
