@@ -28,9 +28,28 @@ pub fn transform_line(f: &[u8], out: &mut [u8], queue: &mut [u32]) {
     if n == 0 {
         return;
     }
-    // A line with nothing on it stays infinitely far.
-    if f.iter().all(|&v| v == INF) {
+    // A line with nothing on it stays infinitely far; a line of 0 and INF only (the first pass of a
+    // distance transform) is the distance to the nearest 0, two scans.
+    let (mut any, mut binary) = (false, true);
+    for &v in f {
+        any |= v != INF;
+        binary &= v == 0 || v == INF;
+    }
+    if !any {
         out.fill(INF);
+        return;
+    }
+    if binary {
+        let mut d = INF;
+        for (o, &v) in out.iter_mut().zip(f) {
+            d = if v == 0 { 0 } else { d.saturating_add(1) };
+            *o = d;
+        }
+        d = INF;
+        for (o, &v) in out.iter_mut().zip(f).rev() {
+            d = if v == 0 { 0 } else { d.saturating_add(1) };
+            *o = (*o).min(d);
+        }
         return;
     }
     // i = 0: grow the window until it holds a small enough value.
