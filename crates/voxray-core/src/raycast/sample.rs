@@ -77,10 +77,21 @@ impl<'a> Sampler<'a> {
         }
     }
 
+    /// Voxel `k` as f32, unchecked in release builds.
+    ///
+    /// Callers pass indices built from clamped coordinates: a [`Cell`] only steps to a neighbour that
+    /// exists (`i + 1 < n`), and [`Sampler::gradient_interior`] only runs on cells at least one voxel
+    /// from every face, reaching at most one voxel below and two above.
+    #[inline(always)]
+    fn voxel(&self, k: usize) -> f32 {
+        debug_assert!(k < self.opacity.len());
+        // SAFETY: see above; every caller's index lies inside the dims, so inside the slice.
+        (unsafe { *self.opacity.get_unchecked(k) }) as f32
+    }
+
     #[inline(always)]
     fn trilinear(&self, c: &Cell) -> f32 {
-        let o = self.opacity;
-        let v = |k: usize| o[k] as f32;
+        let v = |k: usize| self.voxel(k);
         let b = c.base;
         let x00 = v(b) + c.f.x * (v(b + c.dx) - v(b));
         let x10 = v(b + c.dy) + c.f.x * (v(b + c.dy + c.dx) - v(b + c.dy));
@@ -131,7 +142,6 @@ impl<'a> Sampler<'a> {
     /// [`Sampler::gradient`] for a cell `i` at least one voxel from every face, fractions `f`.
     #[inline(always)]
     fn gradient_interior(&self, i: [usize; 3], f: Vec3) -> Vec3 {
-        let o = self.opacity;
         let strides = [1usize, self.stride_y, self.stride_z];
         let base = i[0] + i[1] * self.stride_y + i[2] * self.stride_z;
         let lerp = |a: f32, b: f32, t: f32| a + t * (b - a);
@@ -141,7 +151,7 @@ impl<'a> Sampler<'a> {
             let (fu, fv) = (f[(axis + 1) % 3], f[(axis + 2) % 3]);
             let layer = |k: isize| {
                 let b = (base as isize + k * s as isize) as usize;
-                let at = |d: usize| o[b + d] as f32;
+                let at = |d: usize| self.voxel(b + d);
                 lerp(lerp(at(0), at(u), fu), lerp(at(v), at(u + v), fu), fv)
             };
             let (m1, c0, c1, c2) = (layer(-1), layer(0), layer(1), layer(2));
