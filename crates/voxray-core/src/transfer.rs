@@ -379,7 +379,10 @@ fn quantise(a: f64) -> u16 {
 ///
 /// Integer volumes of up to 2¹⁶ distinct stored values go through a lookup table built once.
 pub fn classify(volume: &Volume, tf: &TransferFunction) -> OpacityVolume {
-    let (lo, hi) = volume.physical_range();
+    // One scan for the stored range; the physical range follows from the scaling.
+    let (slo, shi) = volume.scalars().min_max().unwrap_or((0.0, 0.0));
+    let (a, b) = (volume.scaling().apply(slo), volume.scaling().apply(shi));
+    let (lo, hi) = (a.min(b), a.max(b));
     let r = tf.resolve(lo, hi);
     let scaling = volume.scaling();
     let phys = |stored: f64| scaling.apply(stored);
@@ -396,7 +399,6 @@ pub fn classify(volume: &Volume, tf: &TransferFunction) -> OpacityVolume {
     let per_voxel = matches!(r.color, ResolvedColor::Points(_));
 
     // A lookup table over the stored values pays for integer types with a small range.
-    let (slo, shi) = volume.scalars().min_max().unwrap_or((0.0, 0.0));
     let int_lut = !volume.scalar_type().is_float() && shi - slo < 65536.0;
     let s = volume.scalars();
     let (opacity, colors) = if int_lut {
