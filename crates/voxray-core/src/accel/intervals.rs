@@ -92,23 +92,23 @@ impl<'a> Walker<'a> {
     /// The interval starting at sample `k`, at index-space position `p`; `last` is the ray's last
     /// sample index inside the volume.
     #[inline]
-    pub fn at(&self, p: Vec3, k: i64, last: i64) -> (Interval, u8) {
+    pub fn at(&self, p: Vec3, k: i64, last: i64) -> Interval {
         let code = self.codes[base_voxel(p, self.max, self.strides)];
         let d = (code & MAX_DISTANCE) as f32;
         if code & NON_EMPTY == 0 {
             if d >= 2.0 {
                 // Samples k + j with j·step ≤ d − 2 are exactly empty.
                 let skip = ((d - 2.0 - ROUNDING_MARGIN).max(0.0) / self.step_linf) as i64 + 1;
-                return (Interval::Empty { end: k + skip }, code);
+                return Interval::Empty { end: k + skip };
             }
         } else if self.coherent && d >= 1.0 {
             // Fig. 4.27 counts coherence in samples and takes a segment from 2 on: here, a segment
             // whenever the coherent length holds at least two sub-samples.
             let n = ((d / self.step_linf) as i64).min(last - k);
             if n >= 2 {
-                return (Interval::Coherent { end: k + n }, code);
+                return Interval::Coherent { end: k + n };
             }
         }
-        (Interval::Dense, code)
+        Interval::Dense
     }
 }

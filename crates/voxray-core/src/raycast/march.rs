@@ -278,7 +278,7 @@ impl<'a> Kernel<'a> {
         while k <= k1 {
             let (p, pos) = at(k);
             stats.fetches += 1;
-            let interval = walker.at(p, k, k1).0;
+            let interval = walker.at(p, k, k1);
             let take = |buffered: &mut Option<(i64, Sample)>, stats: &mut Stats| match buffered.take() {
                 Some((bk, s)) if bk == k => s,
                 _ => self.sample(p, pos, view, stats),
@@ -346,7 +346,7 @@ impl<'a> Kernel<'a> {
         let mut out = Vec::new();
         let mut k = k0;
         while k <= k1 {
-            let (iv, _) = w.at(o + d * (k as f32 * step), k, k1);
+            let iv = w.at(o + d * (k as f32 * step), k, k1);
             out.push((k, iv));
             k = match iv {
                 Interval::Empty { end } | Interval::Coherent { end } => end,
