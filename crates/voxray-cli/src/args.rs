@@ -44,8 +44,9 @@ pub fn parse_size(s: &str) -> Result<(usize, usize), String> {
             (n, n)
         }
     };
-    if w == 0 || h == 0 || w > 16384 || h > 16384 {
-        return Err(format!("image size {w}x{h} must be between 1 and 16384 on each side"));
+    // 8192² RGBA f32 pixels are 1 GiB already; larger images would exhaust memory.
+    if w == 0 || h == 0 || w > 8192 || h > 8192 {
+        return Err(format!("image size {w}x{h} must be between 1 and 8192 on each side"));
     }
     Ok((w, h))
 }
@@ -346,6 +347,7 @@ mod tests {
         assert_eq!(parse_size("640x480"), Ok((640, 480)));
         assert_eq!(parse_size("256"), Ok((256, 256)));
         assert!(parse_size("0").is_err());
+        assert!(parse_size("9000x10").is_err());
         assert_eq!(parse_bytes("8G"), Ok(8 << 30));
         assert_eq!(parse_bytes("512m"), Ok(512 << 20));
         assert!(parse_bytes("-1").is_err());

@@ -176,7 +176,7 @@ fn bad_input_gets_a_clear_error() {
     // Option errors come from the parser, with exit code 2 and the reason.
     let out = voxray(p, &["render", "--size", "0"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("between 1 and 16384"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("between 1 and 8192"));
     assert!(fails(p, &["bench", "--method", "magic"]).contains("reference, old, new"));
     assert!(fails(p, &["render", "--near", "5", "--far", "2"]).contains("--near"));
     assert!(fails(p, &["render", "--light", "spot:1,2,3"]).contains("dir, point"));
