@@ -118,7 +118,7 @@ pub struct InputArgs {
     pub data_dir: PathBuf,
 
     /// Edge of the built-in phantom in voxels.
-    #[arg(long, value_name = "N", default_value_t = 128, value_parser = clap::value_parser!(u16).range(2..=1024))]
+    #[arg(long, value_name = "N", default_value_t = 128, value_parser = clap::value_parser!(u16).range(2..=512))]
     pub phantom_size: u16,
 
     /// Raw input: dimensions X,Y,Z (with --raw-series, Z may be given as the slice count).

@@ -58,16 +58,33 @@ fn parse_scalar_type(s: &str) -> Result<ScalarType> {
     })
 }
 
-/// Loads the input (see [`load_raw_input`]) and applies `--resample`.
+/// Bytes per voxel the render pipeline needs beyond the loaded data, at its peak: classified
+/// opacity (2), per-voxel colour (up to 4), the coding array (1) and the encoder's temporaries (5).
+const PIPELINE_BYTES_PER_VOXEL: u128 = 12;
+
+/// Loads the input (see [`load_raw_input`]), applies `--resample`, and checks that classifying,
+/// encoding and rendering it fits the memory cap.
 pub fn load_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input> {
     let mut input = load_raw_input(args, scene)?;
     if let Some(dims) = args.resample {
-        let bytes = dims.iter().map(|&d| d as u128).product::<u128>() * input.volume.scalar_type().size() as u128;
+        // The resampling works in f64 before converting to the stored type.
+        let voxels = dims.iter().map(|&d| d as u128).product::<u128>();
+        let bytes = voxels * (8 + input.volume.scalar_type().size() as u128);
         if bytes > args.max_memory as u128 {
             bail!("--resample {dims:?} needs {bytes} bytes, more than --max-memory {}", args.max_memory);
         }
         input.volume = input.volume.resampled(dims).context("--resample")?;
         input.label = format!("{} resampled to {}×{}×{}", input.label, dims[0], dims[1], dims[2]);
+    }
+    let needed = input.volume.len() as u128 * PIPELINE_BYTES_PER_VOXEL;
+    if needed > args.max_memory as u128 {
+        bail!(
+            "{}: classifying, encoding and rendering {} voxels needs about {needed} bytes ({PIPELINE_BYTES_PER_VOXEL} per \
+             voxel), more than the memory cap of {} bytes; raise --max-memory or --resample to fewer voxels",
+            input.label,
+            input.volume.len(),
+            args.max_memory
+        );
     }
     Ok(input)
 }

@@ -180,6 +180,9 @@ fn bad_input_gets_a_clear_error() {
     assert!(fails(p, &["bench", "--method", "magic"]).contains("reference, old, new"));
     assert!(fails(p, &["render", "--near", "5", "--far", "2"]).contains("--near"));
     assert!(fails(p, &["render", "--light", "spot:1,2,3"]).contains("dir, point"));
+    // The pipeline's memory is checked against the cap, not only the file's voxels.
+    assert!(fails(p, &["render", "--phantom-size", "64", "--max-memory", "1M"]).contains("--max-memory"));
+    assert!(fails(p, &["render", "--phantom-size", "16", "--resample", "2000,2000,2000"]).contains("--max-memory"));
 }
 
 #[test]
