@@ -5,10 +5,11 @@
 //! Invariants, tested as properties:
 //! - intervals are contiguous: each starts where the previous one ended;
 //! - an `Empty` interval contains no sample of non-zero opacity — exactly, not approximately. A
-//!   sample at `p` reads the 8 voxels of the cell at `⌊p⌋`; if that voxel's chessboard distance to
-//!   non-empty voxels is `d`, every sample within chessboard distance `s` of `p` reads voxels within
-//!   `⌈s⌉ + 1` of it, all empty while `⌈s⌉ ≤ d − 2`. The skip keeps a margin below `d − 2` for the
-//!   rounding of positions;
+//!   sample at `p` reads the 8 corners of the cell at `⌊p⌋`, and that voxel's code is the cell's
+//!   chessboard distance `d` to non-empty voxels. A sample within chessboard distance `s` of `p`
+//!   reads corners within `⌈s⌉` of the cell's corners, all empty while `⌈s⌉ ≤ d − 1`; with `d ≥ 1`
+//!   the sample at `p` itself is 0 and is not even read. The skip keeps a margin below `d − 1` for
+//!   the rounding of positions;
 //! - a `Coherent` interval ends no later than the ray's last sample in the volume (trimmed at exit).
 
 use glam::Vec3;
@@ -96,9 +97,9 @@ impl<'a> Walker<'a> {
         let code = self.codes[base_voxel(p, self.max, self.strides)];
         let d = (code & MAX_DISTANCE) as f32;
         if code & NON_EMPTY == 0 {
-            if d >= 2.0 {
-                // Samples k + j with j·step ≤ d − 2 are exactly empty.
-                let skip = ((d - 2.0 - ROUNDING_MARGIN).max(0.0) / self.step_linf) as i64 + 1;
+            if d >= 1.0 {
+                // Samples k + j with j·step ≤ d − 1 read only empty voxels.
+                let skip = ((d - 1.0 - ROUNDING_MARGIN).max(0.0) / self.step_linf) as i64 + 1;
                 return Interval::Empty { end: k + skip };
             }
         } else if self.coherent && d >= 1.0 {

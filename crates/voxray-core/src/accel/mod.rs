@@ -2,12 +2,13 @@
 //! extended distance coding (EDC), and the ray intervals they produce.
 //!
 //! A code with the `NON_EMPTY` flag clear is an empty voxel whose 7 bits hold the chessboard
-//! distance to the nearest non-empty voxel; with the flag set, the 7 bits hold the voxel's coherence
+//! distance from its cell (the voxel and its +x, +y, +z neighbours: the 8 corners a sample at the
+//! voxel reads) to the nearest non-empty voxel; with the flag set, the 7 bits hold the voxel's coherence
 //! distance: along any ray through it, opacity stays within the EDC bound of a straight line for that
 //! many voxels (chessboard length).
 //!
-//! Invariants: leap distances are exact chessboard distances (capped at 127), so skipping by them is
-//! exact (see [`intervals`]); coherence distances never exceed the distance to the nearest empty
+//! Invariants: leap distances are exact chessboard distances of cells (capped at 127), so skipping by
+//! them is exact (see [`intervals`]); coherence distances never exceed the distance to the nearest empty
 //! voxel (0 means no coherence).
 
 pub mod edc;
@@ -21,6 +22,35 @@ use serde::{Deserialize, Serialize};
 
 use crate::transfer::OpacityVolume;
 use minmax::{INF, transform_3d};
+
+/// `out[v] = min` of `d` over the corners `v + {0, 1}³` of the cell at `v` (corners past the last
+/// voxel are the sampler's clamped ones, i.e. left out), separably along x, y and z.
+fn cell_minimum(d: &[u8], dims: [usize; 3]) -> Vec<u8> {
+    let [nx, ny, nz] = dims;
+    let plane = nx * ny;
+    let mut a = vec![0u8; d.len()];
+    a.par_chunks_mut(nx).zip(d.par_chunks(nx)).for_each(|(o, r)| {
+        for x in 0..nx {
+            o[x] = r[x].min(r[(x + 1).min(nx - 1)]);
+        }
+    });
+    let mut b = vec![0u8; d.len()];
+    b.par_chunks_mut(plane).zip(a.par_chunks(plane)).for_each(|(o, s)| {
+        for y in 0..ny {
+            let next = (y + 1).min(ny - 1) * nx;
+            for x in 0..nx {
+                o[y * nx + x] = s[y * nx + x].min(s[next + x]);
+            }
+        }
+    });
+    a.par_chunks_mut(plane).enumerate().for_each(|(z, o)| {
+        let (here, next) = (z * plane, (z + 1).min(nz - 1) * plane);
+        for i in 0..plane {
+            o[i] = b[here + i].min(b[next + i]);
+        }
+    });
+    a
+}
 
 /// Flag of a non-empty voxel's code.
 pub const NON_EMPTY: u8 = 0x80;
@@ -97,6 +127,9 @@ impl Coding {
         // §3.2.2: chessboard distance of every empty voxel to the nearest non-empty one.
         let mut leap: Vec<u8> = op.par_iter().map(|&q| if q != 0 { 0 } else { INF }).collect();
         transform_3d(&mut leap, dims);
+        // A sample reads the 8 corners of the cell at its base voxel, so an empty voxel's code holds
+        // the distance of its whole cell: the smallest distance among the corners.
+        let leap = cell_minimum(&leap, dims);
         // §4.4.2 start / §4.4.3 wavefront: distance of every non-empty voxel to the nearest empty one
         // (the Taylor encoder folds it into its own transform).
         let inside = || {
@@ -181,8 +214,11 @@ mod tests {
         let c = Coding::build(&v, Encoder::Taylor, 0.015);
         // Its only neighbours are empty: no coherence.
         assert!(c.codes()[4 + 9 * 4 + 81 * 4] & MAX_DISTANCE <= 1);
-        assert_eq!(c.codes()[0], 4, "corner is 4 voxels (chessboard) from the centre");
-        assert_eq!(c.codes()[3 + 9 * 4 + 81 * 4], 1);
+        // Codes are cell distances: the cell at (0,0,0) reaches (1,1,1), 3 from the centre.
+        assert_eq!(c.codes()[0], 3);
+        // The cell at (3,4,4) has the centre as a corner; the one at (5,4,4) is 1 away.
+        assert_eq!(c.codes()[3 + 9 * 4 + 81 * 4], 0);
+        assert_eq!(c.codes()[5 + 9 * 4 + 81 * 4], 1);
         assert_eq!(c.stats().non_empty, 1);
     }
 }
