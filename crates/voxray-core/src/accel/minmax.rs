@@ -102,6 +102,52 @@ struct Disjoint(*mut u8);
 unsafe impl Send for Disjoint {}
 unsafe impl Sync for Disjoint {}
 
+/// Transforms every column of a row-major `block` of rows `width` long, in place; `f`, `g` and `q` are
+/// scratch of at least the column height.
+fn transform_columns(block: &mut [u8], width: usize, f: &mut [u8], g: &mut [u8], q: &mut [u32]) {
+    let height = block.len() / width;
+    for x in 0..width {
+        for r in 0..height {
+            f[r] = block[x + r * width];
+        }
+        transform_line(&f[..height], &mut g[..height], q);
+        for r in 0..height {
+            block[x + r * width] = g[r];
+        }
+    }
+}
+
+/// The minimum of `field` over each voxel's neighbourhood, clamped at the border: `{0, 1}³` (the
+/// corners of the cell at the voxel) or, with `back`, `{−1, 0, 1}³`. Separable: along x within rows,
+/// along y within slabs, along z across slabs.
+pub fn neighbour_min(field: &[u8], dims: [usize; 3], back: bool) -> Vec<u8> {
+    let [nx, ny, nz] = dims;
+    let plane = nx * ny;
+    let behind = |i: usize| if back { i.saturating_sub(1) } else { i };
+    let mut a = vec![0u8; field.len()];
+    a.par_chunks_mut(nx).zip(field.par_chunks(nx)).for_each(|(o, r)| {
+        for x in 0..nx {
+            o[x] = r[behind(x)].min(r[x]).min(r[(x + 1).min(nx - 1)]);
+        }
+    });
+    let mut b = vec![0u8; field.len()];
+    b.par_chunks_mut(plane).zip(a.par_chunks(plane)).for_each(|(o, s)| {
+        for y in 0..ny {
+            let (lo, mid, hi) = (behind(y) * nx, y * nx, (y + 1).min(ny - 1) * nx);
+            for x in 0..nx {
+                o[mid + x] = s[lo + x].min(s[mid + x]).min(s[hi + x]);
+            }
+        }
+    });
+    a.par_chunks_mut(plane).enumerate().for_each(|(z, o)| {
+        let (lo, mid, hi) = (behind(z) * plane, z * plane, (z + 1).min(nz - 1) * plane);
+        for i in 0..plane {
+            o[i] = b[lo + i].min(b[mid + i]).min(b[hi + i]);
+        }
+    });
+    a
+}
+
 /// The 3D min–max transform of `field` (x fastest, `dims`), in place, in parallel.
 pub fn transform_3d(field: &mut [u8], dims: [usize; 3]) {
     let [nx, ny, nz] = dims;
@@ -116,17 +162,7 @@ pub fn transform_3d(field: &mut [u8], dims: [usize; 3]) {
         }
     });
     // Pass y: within each z-slab, columns of stride nx.
-    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, g, q), slab| {
-        for x in 0..nx {
-            for y in 0..ny {
-                f[y] = slab[x + y * nx];
-            }
-            transform_line(&f[..ny], &mut g[..ny], q);
-            for y in 0..ny {
-                slab[x + y * nx] = g[y];
-            }
-        }
-    });
+    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, g, q), slab| transform_columns(slab, nx, f, g, q));
     // Pass z: one task per y, gathering the (x, z) plane into a block so the columns are local.
     let ptr = Disjoint(field.as_mut_ptr());
     let plane = nx * ny;
@@ -139,15 +175,7 @@ pub fn transform_3d(field: &mut [u8], dims: [usize; 3]) {
             let row = unsafe { std::slice::from_raw_parts(p.0.add(y * nx + z * plane), nx) };
             b[z * nx..(z + 1) * nx].copy_from_slice(row);
         }
-        for x in 0..nx {
-            for z in 0..nz {
-                f[z] = b[x + z * nx];
-            }
-            transform_line(&f[..nz], &mut g[..nz], q);
-            for z in 0..nz {
-                b[x + z * nx] = g[z];
-            }
-        }
+        transform_columns(b, nx, f, g, q);
         for z in 0..nz {
             // SAFETY: as above.
             let row = unsafe { std::slice::from_raw_parts_mut(p.0.add(y * nx + z * plane), nx) };

@@ -23,35 +23,6 @@ use serde::{Deserialize, Serialize};
 use crate::transfer::OpacityVolume;
 use minmax::{INF, transform_3d};
 
-/// `out[v] = min` of `d` over the corners `v + {0, 1}³` of the cell at `v` (corners past the last
-/// voxel are the sampler's clamped ones, i.e. left out), separably along x, y and z.
-fn cell_minimum(d: &[u8], dims: [usize; 3]) -> Vec<u8> {
-    let [nx, ny, nz] = dims;
-    let plane = nx * ny;
-    let mut a = vec![0u8; d.len()];
-    a.par_chunks_mut(nx).zip(d.par_chunks(nx)).for_each(|(o, r)| {
-        for x in 0..nx {
-            o[x] = r[x].min(r[(x + 1).min(nx - 1)]);
-        }
-    });
-    let mut b = vec![0u8; d.len()];
-    b.par_chunks_mut(plane).zip(a.par_chunks(plane)).for_each(|(o, s)| {
-        for y in 0..ny {
-            let next = (y + 1).min(ny - 1) * nx;
-            for x in 0..nx {
-                o[y * nx + x] = s[y * nx + x].min(s[next + x]);
-            }
-        }
-    });
-    a.par_chunks_mut(plane).enumerate().for_each(|(z, o)| {
-        let (here, next) = (z * plane, (z + 1).min(nz - 1) * plane);
-        for i in 0..plane {
-            o[i] = b[here + i].min(b[next + i]);
-        }
-    });
-    a
-}
-
 /// Flag of a non-empty voxel's code.
 pub const NON_EMPTY: u8 = 0x80;
 /// Largest distance a code holds.
@@ -129,7 +100,7 @@ impl Coding {
         transform_3d(&mut leap, dims);
         // A sample reads the 8 corners of the cell at its base voxel, so an empty voxel's code holds
         // the distance of its whole cell: the smallest distance among the corners.
-        let leap = cell_minimum(&leap, dims);
+        let leap = minmax::neighbour_min(&leap, dims, false);
         // §4.4.2 start / §4.4.3 wavefront: distance of every non-empty voxel to the nearest empty one
         // (the Taylor encoder folds it into its own transform).
         let inside = || {

@@ -26,7 +26,7 @@
 use rayon::prelude::*;
 
 use crate::accel::MAX_DISTANCE;
-use crate::accel::minmax::transform_3d;
+use crate::accel::minmax::{neighbour_min, transform_3d};
 use crate::transfer::OpacityVolume;
 
 /// The 13 directions `u` with `u` and `−u` counted once.
@@ -114,36 +114,6 @@ pub fn radius(m: f32, err_max: f64) -> u8 {
     l.clamp(0.0, MAX_DISTANCE as f64) as u8
 }
 
-/// The minimum over each voxel's 3×3×3 neighbourhood (clamped at the border), separably: along x
-/// within rows, along y within slabs, along z across slabs.
-fn erode(field: &[u8], dims: [usize; 3]) -> Vec<u8> {
-    let [nx, ny, nz] = dims;
-    let plane = nx * ny;
-    let min3 = |a: u8, b: u8, c: u8| a.min(b).min(c);
-    let mut a = vec![0u8; field.len()];
-    a.par_chunks_mut(nx).zip(field.par_chunks(nx)).for_each(|(o, r)| {
-        for x in 0..nx {
-            o[x] = min3(r[x.saturating_sub(1)], r[x], r[(x + 1).min(nx - 1)]);
-        }
-    });
-    let mut b = vec![0u8; field.len()];
-    b.par_chunks_mut(plane).zip(a.par_chunks(plane)).for_each(|(o, s)| {
-        for y in 0..ny {
-            let (lo, mid, hi) = (y.saturating_sub(1) * nx, y * nx, (y + 1).min(ny - 1) * nx);
-            for x in 0..nx {
-                o[mid + x] = min3(s[lo + x], s[mid + x], s[hi + x]);
-            }
-        }
-    });
-    a.par_chunks_mut(plane).enumerate().for_each(|(z, o)| {
-        let (lo, mid, hi) = (z.saturating_sub(1) * plane, z * plane, (z + 1).min(nz - 1) * plane);
-        for i in 0..plane {
-            o[i] = min3(b[lo + i], b[mid + i], b[hi + i]);
-        }
-    });
-    a
-}
-
 /// Rays read the trilinear interpolant, whose curvature along an oblique line inside one cell comes
 /// from the cell's mixed differences (`f_xy`, …), which the centred second differences along the 13
 /// directions only approximate: at a sharp edge they can see less than the line does. The bound is
@@ -158,7 +128,7 @@ pub fn encode(opacity: &OpacityVolume, err_max: f64) -> Vec<u8> {
     let field: Vec<u8> = map_bound(opacity, |m| radius(m as f32 * scale, err_max));
     // A segment of length r from v crosses cells whose corners lie within r of v: take each voxel's
     // radius as the smallest in its 3×3×3 neighbourhood, so the fill below covers them all.
-    let mut field = erode(&field, opacity.dims());
+    let mut field = neighbour_min(&field, opacity.dims(), true);
     // The wavefront initialisation (distance to the nearest empty voxel) rides along: the transform
     // of a pointwise minimum is the minimum of the transforms, and the distance to the empty set is
     // the transform of 0 on it. So empty voxels get radius 0 and one transform does both.
