@@ -72,10 +72,12 @@ pub fn run(cmd: CompareCmd) -> Result<()> {
     let (w, h) = job.size;
     setup::with_threads(job.threads(), || -> Result<()> {
         let (ja, jb) = (job.with_method(ma), job.with_method(mb));
-        let (pa, pb) = (ja.prepare(&input.volume), jb.prepare(&input.volume));
+        // Filter and classify once; each method gets the coding it needs.
+        let pa = ja.prepare(&input.volume);
+        let (coding_b, _, encode_b_ms) = jb.code(pa.classified(&input.volume), &pa.opacity, mb);
         let view = job.views_of(&input.volume, &pa.opacity).into_iter().next().context("no view to render")?;
         let sa = ja.scene(&input.volume, &pa.opacity, pa.coding.as_ref(), &view.lights);
-        let sb = jb.scene(&input.volume, &pb.opacity, pb.coding.as_ref(), &view.lights);
+        let sb = jb.scene(&input.volume, &pa.opacity, coding_b.as_ref(), &view.lights);
         let (fa, fb) = timed_pair(&sa, &sb, &view.camera, (w, h), cmd.frames);
         let err = error_percent(&fa.image, &fb.image);
         let path = |s: &str| {
@@ -91,8 +93,8 @@ pub fn run(cmd: CompareCmd) -> Result<()> {
             voxray_io::image_out::write_png(&p, img, gray).with_context(|| format!("cannot write {}", p.display()))?;
         }
         // The coding statistics are those of whichever side encodes coherence.
-        let coding = pb.coding.as_ref().or(pa.coding.as_ref());
-        let encode_ms = if pb.coding.is_some() { pb.encode_ms } else { pa.encode_ms };
+        let coding = coding_b.as_ref().or(pa.coding.as_ref());
+        let encode_ms = if coding_b.is_some() { encode_b_ms } else { pa.encode_ms };
         let encoder = coding.map(|c| c.encoder().name()).unwrap_or("none");
         let avg = coding.map(|c| c.stats().avg_coherence).unwrap_or(0.0);
         let (a, b) = (&fa.stats, &fb.stats);
@@ -105,7 +107,7 @@ pub fn run(cmd: CompareCmd) -> Result<()> {
                 "method_a": ma.name(), "method_b": mb.name(), "encoder": encoder,
                 "edc_bound": job.edc_bound, "segments": job.settings.segments.name(),
                 "encode_ms": encode_ms, "avg_coherence_distance": avg, "error_percent": err,
-                "filter_ms": pb.filter_ms, "denoise_steps": cmd.render.denoise,
+                "filter_ms": pa.filter_ms, "denoise_steps": cmd.render.denoise,
                 "ms_a": a.time_ms, "ms_b": b.time_ms, "speedup_time": speedup_time,
                 "samples_a": a.samples, "samples_b": b.samples, "speedup_samples": speedup_samples,
                 "samples_per_ray_a": a.samples_per_ray(), "samples_per_ray_b": b.samples_per_ray(),

@@ -30,9 +30,9 @@ pub struct EncodeCmd {
 pub fn run(cmd: EncodeCmd) -> Result<()> {
     let (_, input, job) = setup::open(&cmd.input, &cmd.render)?;
     setup::with_threads(job.threads(), || -> Result<()> {
-        let filtered = job.diffusion(&input.volume).map(|d| voxray_core::filter::diffuse(&input.volume, &d));
-        let volume = filtered.as_ref().unwrap_or(&input.volume);
-        let opacity = voxray_core::transfer::classify(volume, &job.tf);
+        // Filter and classify as a render would; the coding itself is always built afresh here.
+        let prep = job.with_method(voxray_core::raycast::Method::Reference).prepare(&input.volume);
+        let (volume, opacity) = (prep.classified(&input.volume), &prep.opacity);
         let spinner = indicatif::ProgressBar::new_spinner();
         if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
             spinner.set_message(format!("encoding ({})", job.encoder.name()));
@@ -40,7 +40,7 @@ pub fn run(cmd: EncodeCmd) -> Result<()> {
         } else {
             spinner.set_draw_target(indicatif::ProgressDrawTarget::hidden());
         }
-        let coding = Coding::build(&opacity, job.encoder, job.edc_bound);
+        let coding = Coding::build(opacity, job.encoder, job.edc_bound);
         spinner.finish_and_clear();
         let key = voxray_io::cache::Key::new(volume, &job.tf, job.encoder, job.edc_bound);
         let path = cmd.output.clone().unwrap_or_else(|| voxray_io::cache::path_in(&job.cache_dir(), &key));

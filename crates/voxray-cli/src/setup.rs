@@ -408,6 +408,8 @@ impl Job {
 
 /// A classified volume and, for `old` and `new`, its coding array.
 pub struct Prepared {
+    /// The volume as classified: the input, or its denoised copy with `--denoise`.
+    pub volume: Option<Volume>,
     /// The classified volume.
     pub opacity: voxray_core::transfer::OpacityVolume,
     /// The coding array (`None` for `reference`).
@@ -418,8 +420,15 @@ pub struct Prepared {
     pub encode_ms: f64,
     /// Whether the coding came from the cache.
     pub cached: bool,
-    /// Noise-filter time, ms (0 without `--diffuse`).
+    /// Noise-filter time, ms (0 without `--denoise`).
     pub filter_ms: f64,
+}
+
+impl Prepared {
+    /// The volume that was classified: the denoised copy if there is one, else `input`.
+    pub fn classified<'a>(&'a self, input: &'a Volume) -> &'a Volume {
+        self.volume.as_ref().unwrap_or(input)
+    }
 }
 
 impl Job {
@@ -449,18 +458,31 @@ impl Job {
         let t = std::time::Instant::now();
         let filtered = self.diffusion(volume).map(|d| voxray_core::filter::diffuse(volume, &d));
         let filter_ms = t.elapsed().as_secs_f64() * 1e3;
-        let volume = filtered.as_ref().unwrap_or(volume);
         let t = std::time::Instant::now();
-        let opacity = voxray_core::transfer::classify(volume, &self.tf);
+        let opacity = voxray_core::transfer::classify(filtered.as_ref().unwrap_or(volume), &self.tf);
         let classify_ms = t.elapsed().as_secs_f64() * 1e3;
+        let mut prep =
+            Prepared { volume: filtered, opacity, coding: None, classify_ms, encode_ms: 0.0, cached: false, filter_ms };
+        (prep.coding, prep.cached, prep.encode_ms) =
+            self.code(prep.classified(volume), &prep.opacity, self.settings.method);
+        prep
+    }
+
+    /// The coding array `method` needs for a classified volume (`volume` is the one classified),
+    /// from the cache when it holds an intact one for this data, transfer function, encoder and
+    /// bound; otherwise built and written back silently. Returns (coding, cached, ms).
+    pub fn code(
+        &self,
+        volume: &Volume,
+        opacity: &voxray_core::transfer::OpacityVolume,
+        method: Method,
+    ) -> (Option<Coding>, bool, f64) {
+        let Some(e) = self.encoder_for(method) else { return (None, false, 0.0) };
         let t = std::time::Instant::now();
         let mut cached = false;
-        let coding = self.encoder_for(self.settings.method).map(|e| {
-            if self.args.no_cache {
-                return Coding::build(&opacity, e, self.edc_bound);
-            }
-            // A cache is used only if intact and made for this data, transfer function, encoder and
-            // bound; anything else is silently rebuilt and rewritten.
+        let coding = if self.args.no_cache {
+            Coding::build(opacity, e, self.edc_bound)
+        } else {
             let key = voxray_io::cache::Key::new(volume, &self.tf, e, self.edc_bound);
             let path = voxray_io::cache::path_in(&self.cache_dir(), &key);
             match voxray_io::cache::load(&path, &key, volume.dims()) {
@@ -469,16 +491,15 @@ impl Job {
                     c
                 }
                 Err(_) => {
-                    let c = Coding::build(&opacity, e, self.edc_bound);
+                    let c = Coding::build(opacity, e, self.edc_bound);
                     if let Err(err) = voxray_io::cache::save(&path, &key, &c) {
                         eprintln!("voxray: warning: cannot write the encoding cache {}: {err}", path.display());
                     }
                     c
                 }
             }
-        });
-        let encode_ms = if coding.is_some() { t.elapsed().as_secs_f64() * 1e3 } else { 0.0 };
-        Prepared { opacity, coding, classify_ms, encode_ms, cached, filter_ms }
+        };
+        (Some(coding), cached, t.elapsed().as_secs_f64() * 1e3)
     }
 
     /// The encoding cache directory.
