@@ -308,6 +308,12 @@ pub struct RenderArgs {
     #[arg(long, value_name = "MODE")]
     pub segments: Option<String>,
 
+    /// SIMD lanes for sampling: auto (the widest this CPU has), scalar, avx2 or avx512. Every path
+    /// gives the same image bytes; a path the CPU lacks falls back to the next narrower one.
+    /// [default: auto]
+    #[arg(long, value_name = "PATH")]
+    pub simd: Option<String>,
+
     /// Noise suppression before classification: this many Perona–Malik diffusion steps (0 = off).
     #[arg(long, value_name = "STEPS", default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=1000))]
     pub denoise: u32,

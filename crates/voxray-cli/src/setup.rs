@@ -6,7 +6,7 @@ use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use voxray_core::accel::{Coding, Encoder};
 use voxray_core::camera::{Camera, Placement, Projection};
-use voxray_core::raycast::{Interpolation, Method, RenderSettings, Scene, SegmentMode};
+use voxray_core::raycast::{Interpolation, Method, RenderSettings, Scene, SegmentMode, Simd};
 use voxray_core::shade::{Light, Material};
 use voxray_core::transfer::{ColorMap, OPAQUE_COLOR, SEMI_COLOR, TransferFunction};
 use voxray_core::{ScalarType, Volume, phantom};
@@ -266,6 +266,11 @@ impl Job {
                 "integrate" => SegmentMode::Integrate,
                 s => bail!("unknown --segments '{s}'; must be one of: loop, integrate"),
             },
+            simd: match args.simd.as_deref() {
+                None => Simd::Auto,
+                Some(s) => Simd::parse(s)
+                    .with_context(|| format!("unknown --simd '{s}'; must be one of: auto, scalar, avx2, avx512"))?,
+            },
         };
         let encoder = parse_encoder(args.encoder.as_deref().unwrap_or("taylor"))?;
         let material = Material::default();
@@ -281,10 +286,10 @@ impl Job {
             translate: args.translate.unwrap_or([0.0; 3]),
         };
         let lights = args.light.iter().map(|s| parse_light(s)).collect::<Result<Vec<_>>>()?;
-        if let (Some(n), Some(f)) = (args.near, args.far) {
-            if n >= f {
-                bail!("--near {n} must be less than --far {f}");
-            }
+        if let (Some(n), Some(f)) = (args.near, args.far)
+            && n >= f
+        {
+            bail!("--near {n} must be less than --far {f}");
         }
         Ok(Job {
             tf,

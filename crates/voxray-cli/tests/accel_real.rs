@@ -61,3 +61,43 @@ fn leaping_is_bit_exact_and_coherence_stays_within_two_percent_on_real_data() {
         assert!(err < 2.0, "{name}: new differs from the reference by {err:.3} % (eq. 4.2) at bound 0.015");
     }
 }
+
+/// The SIMD lanes on real data: every path this CPU has gives the scalar image bytes, for every
+/// method.
+#[test]
+fn every_simd_path_gives_the_scalar_bytes_on_real_data() {
+    use voxray_core::raycast::Simd;
+    for (name, file, [lth, hth, high_op]) in SCENES {
+        let Some(path) = data(file) else { return };
+        let (volume, _) = load(&path, &ReadOptions::default()).unwrap();
+        let o = classify(&volume, &TransferFunction::ramp(lth, hth, high_op));
+        let edc = Coding::build(&o, Encoder::Taylor, 0.015);
+        let light = Light::Directional { towards: orbit_direction(60.0, 50.0).to_array(), color: [1.0; 3] };
+        for method in Method::ALL {
+            let mk = |simd| {
+                let s = RenderSettings { method, simd, ..RenderSettings::default() };
+                Scene::new(&o, &volume.geometry(), &Placement::default(), &[light], &Material::default(), s)
+                    .with_coding(&edc)
+            };
+            let scalar = mk(Simd::Scalar);
+            let cam = Camera::orbit(
+                scalar.center(),
+                scalar.radius(),
+                30.0,
+                20.0,
+                1.3,
+                Projection::Perspective { fov_y_deg: 30.0 },
+            );
+            let want = render(&scalar, &cam, 64, 64);
+            for simd in [Simd::Avx2, Simd::Avx512] {
+                if !simd.available() {
+                    eprintln!("skipping the {} path: this CPU does not have it", simd.name());
+                    continue;
+                }
+                let got = render(&mk(simd), &cam, 64, 64);
+                assert!(got.image == want.image, "{name} {}: {} differs from scalar", method.name(), simd.name());
+                assert_eq!(got.stats.samples, want.stats.samples);
+            }
+        }
+    }
+}

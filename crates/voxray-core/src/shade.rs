@@ -102,23 +102,30 @@ impl Shader {
         }
     }
 
-    /// `x^shininess`: by repeated squaring for whole exponents up to 128 (the usual case, several times
-    /// cheaper than `powf`), `powf` otherwise.
+    /// The specular exponent when it is a whole number up to 128 (the usual case), which
+    /// [`Shader::specular_power`] takes by repeated squaring.
+    pub fn whole_power(&self) -> Option<u32> {
+        let n = self.shininess;
+        (n.fract() == 0.0 && (0.0..=128.0).contains(&n)).then_some(n as u32)
+    }
+
+    /// `x^shininess`: by repeated squaring for whole exponents up to 128 (several times cheaper than
+    /// `powf`), `powf` otherwise.
     #[inline]
     fn specular_power(&self, x: f32) -> f32 {
-        let n = self.shininess;
-        if n.fract() == 0.0 && (0.0..=128.0).contains(&n) {
-            let (mut e, mut base, mut acc) = (n as u32, x, 1.0f32);
-            while e > 0 {
-                if e & 1 == 1 {
-                    acc *= base;
+        match self.whole_power() {
+            Some(mut e) => {
+                let (mut base, mut acc) = (x, 1.0f32);
+                while e > 0 {
+                    if e & 1 == 1 {
+                        acc *= base;
+                    }
+                    base *= base;
+                    e >>= 1;
                 }
-                base *= base;
-                e >>= 1;
+                acc
             }
-            acc
-        } else {
-            x.powf(n)
+            None => x.powf(self.shininess),
         }
     }
 

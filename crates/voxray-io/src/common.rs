@@ -164,7 +164,7 @@ pub fn slice_voxels<'a>(path: &Path, data: &'a [u8], offset: usize, len: usize) 
 /// Decodes `bytes` (exactly `count × ty.size()` of them) into voxels of `ty` in byte order `endian`.
 pub fn decode_scalars(path: &Path, bytes: &[u8], ty: ScalarType, endian: Endian) -> Result<Scalars, ReadError> {
     let n = ty.size();
-    if bytes.len() % n != 0 {
+    if !bytes.len().is_multiple_of(n) {
         return Err(ReadError::Corrupt {
             path: path.to_path_buf(),
             what: format!("{} bytes is not a whole number of {ty} voxels", bytes.len()),

@@ -160,10 +160,10 @@ pub fn read(path: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> {
             return Err(header(format!("ElementType = {type_name}; expected one of {}", names.join(", "))));
         }
     };
-    if let Some([channels]) = f.list::<i64>(&["ElementNumberOfChannels"], 1)?.as_deref() {
-        if *channels != 1 {
-            return Err(unsupported(format!("ElementNumberOfChannels = {channels}; voxray reads one channel")));
-        }
+    if let Some([channels]) = f.list::<i64>(&["ElementNumberOfChannels"], 1)?.as_deref()
+        && *channels != 1
+    {
+        return Err(unsupported(format!("ElementNumberOfChannels = {channels}; voxray reads one channel")));
     }
     if f.get(&["BinaryData"]).is_some() && !f.flag(&["BinaryData"])? {
         return Err(unsupported("ASCII voxels (BinaryData = False)".into()));

@@ -250,10 +250,10 @@ impl Source {
         }
         // Drive a gzip stream one byte further, so that a damaged end (checksum, cut trailer) shows;
         // data past the promised volume stays undecompressed.
-        if self.gzip {
-            if let Err(e) = (&mut self.reader).take(1).read_to_end(&mut Vec::new()) {
-                return Err(ReadError::Corrupt { path: self.path.clone(), what: format!("gzip stream end: {e}") });
-            }
+        if self.gzip
+            && let Err(e) = (&mut self.reader).take(1).read_to_end(&mut Vec::new())
+        {
+            return Err(ReadError::Corrupt { path: self.path.clone(), what: format!("gzip stream end: {e}") });
         }
         Ok(data)
     }

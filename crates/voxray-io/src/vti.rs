@@ -354,7 +354,7 @@ fn attrs(path: &Path, e: &BytesStart) -> Result<Attrs, ReadError> {
 fn base64_quanta(path: &Path, text: &[u8]) -> Result<Vec<u8>, ReadError> {
     let clean: Vec<u8> = text.iter().copied().filter(|b| !b.is_ascii_whitespace()).collect();
     let corrupt = |what: String| ReadError::Corrupt { path: path.to_path_buf(), what };
-    if clean.len() % 4 != 0 {
+    if !clean.len().is_multiple_of(4) {
         return Err(corrupt(format!("base64 data of {} characters; expected a multiple of 4", clean.len())));
     }
     let mut out = Vec::with_capacity(clean.len() / 4 * 3);

@@ -10,11 +10,13 @@
 
 use glam::Vec3;
 
-use super::sample::Sampler;
+use super::lanes::{self, Batch, Evaluated, LANES, LaneContext, Simd};
+use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
 use crate::accel::intervals::{Interval, Method, Walker};
 use crate::camera::Ray;
 use crate::shade::{Shader, Shading};
+use crate::transfer::VoxelColor;
 
 /// `α' = 1 − (1 − α)^(Δs/Δs₀)`: opacity of a sample taken over Δs when the transfer function gives it
 /// for Δs₀ (SPEC §1, eq. 6.21).
@@ -54,6 +56,48 @@ struct Sample {
     color: Vec3,
 }
 
+impl Sample {
+    fn put(&self, out: &mut Evaluated, i: usize) {
+        out.alpha[i] = self.alpha;
+        for c in 0..3 {
+            out.diffuse[c][i] = self.shading.diffuse[c];
+            out.specular[c][i] = self.shading.specular[c];
+            out.color[c][i] = self.color[c];
+        }
+    }
+    fn get(out: &Evaluated, i: usize) -> Sample {
+        let v = |a: &[[f32; LANES]; 3]| Vec3::new(a[0][i], a[1][i], a[2][i]);
+        Sample {
+            alpha: out.alpha[i],
+            shading: Shading { diffuse: v(&out.diffuse), specular: v(&out.specular) },
+            color: v(&out.color),
+        }
+    }
+}
+
+/// Where an event's sample is: a lane of this batch met for the first time, a lane already used
+/// (the far end of the previous segment), or the sample carried over from the previous batch.
+#[derive(Clone, Copy, Debug)]
+enum Slot {
+    Fresh(usize),
+    Reused(usize),
+    Carried,
+}
+
+/// One compositing step of a batch, in ray order.
+#[derive(Clone, Copy, Debug)]
+enum Event {
+    Dense(Slot),
+    Segment { s0: Slot, s1: usize, n: i64 },
+}
+
+/// Per-thread scratch of [`Kernel::cast`]: the batch of positions and what the lanes made of them.
+#[derive(Default)]
+pub(crate) struct Scratch {
+    batch: Batch,
+    out: Evaluated,
+}
+
 /// Colour and transparency accumulated along a ray.
 struct Accumulator {
     color: Vec3,
@@ -78,6 +122,9 @@ pub struct Kernel<'a> {
     /// Accumulated opacity at which a ray stops; above 1 means never.
     termination: f32,
     background: Vec3,
+    /// The resolved lane path, and its inputs when the lanes can take this scene.
+    simd: Simd,
+    lanes: Option<LaneContext<'a>>,
 }
 
 impl<'a> Kernel<'a> {
@@ -106,7 +153,46 @@ impl<'a> Kernel<'a> {
             correction: OpacityCorrection::new(s.step, s.reference_step),
             termination: if s.early_termination >= 1.0 { f32::INFINITY } else { s.early_termination as f32 },
             background: Vec3::new(s.background[0] as f32, s.background[1] as f32, s.background[2] as f32),
+            simd: s.simd.resolve(),
+            lanes: Self::lane_context(scene),
         }
+    }
+
+    /// The lanes' inputs, or `None` where they do not apply: nearest-voxel reconstruction, a
+    /// fractional specular exponent, or a volume [`LaneContext::supports`] rejects.
+    fn lane_context(scene: &'a Scene<'a>) -> Option<LaneContext<'a>> {
+        let d = scene.opacity.dims();
+        let sh = &scene.shader;
+        let power = sh.whole_power()?;
+        if scene.settings.interpolation != Interpolation::Trilinear || !LaneContext::supports(d) {
+            return None;
+        }
+        let m = scene.gradient_to_scene;
+        Some(LaneContext {
+            opacity: scene.opacity.opacity(),
+            dims: [d[0] as i32, d[1] as i32, d[2] as i32],
+            stride_y: d[0] as i32,
+            stride_z: (d[0] * d[1]) as i32,
+            max: [(d[0] - 1) as f32, (d[1] - 1) as f32, (d[2] - 1) as f32],
+            to_scene: [m.x_axis.to_array(), m.y_axis.to_array(), m.z_axis.to_array()],
+            lights: &sh.lights,
+            ka: sh.ka,
+            kd: sh.kd,
+            ks: sh.ks,
+            power,
+            tint: match scene.opacity.color() {
+                VoxelColor::ByOpacity { semi, opaque } => {
+                    let s = Vec3::from_array(*semi);
+                    Some((*semi, (Vec3::from_array(*opaque) - s).to_array()))
+                }
+                VoxelColor::PerVoxel(_) => None,
+            },
+        })
+    }
+
+    /// The lane path this kernel takes.
+    pub fn simd(&self) -> Simd {
+        if self.lanes.is_some() { self.simd } else { Simd::Scalar }
     }
 
     /// The range of sample indices `k` whose samples lie in the box `[0, dims − 1]` (in index space)
@@ -143,13 +229,11 @@ impl<'a> Kernel<'a> {
 
     /// Resamples at `p` (scene position `pos`), shading only where the opacity is non-zero.
     #[inline]
-    fn sample(&self, p: Vec3, pos: Vec3, view: Vec3, stats: &mut Stats) -> Sample {
-        stats.samples += 1;
+    fn sample(&self, p: Vec3, pos: Vec3, view: Vec3) -> Sample {
         let alpha = self.sampler.opacity(p);
         if alpha <= 0.0 {
             return Sample::default();
         }
-        stats.shaded += 1;
         let gradient = self.gradient_to_scene * self.sampler.gradient(p);
         Sample { alpha, shading: self.shader.shade(gradient, pos, view), color: self.sampler.color(p, alpha) }
     }
@@ -232,8 +316,50 @@ impl<'a> Kernel<'a> {
         1.0 - acc.transparency >= self.termination
     }
 
+    /// Fills `scratch.out` with the samples at `scratch.batch`'s positions: in SIMD lanes where the
+    /// kernel has them, the border lanes and per-voxel colours scalar; all scalar otherwise.
+    fn evaluate(&self, scratch: &mut Scratch, view: Vec3) {
+        let (batch, out) = (&scratch.batch, &mut scratch.out);
+        let at = |i: usize| {
+            let v = |a: &[[f32; LANES]; 3]| Vec3::new(a[0][i], a[1][i], a[2][i]);
+            (v(&batch.p), v(&batch.pos))
+        };
+        if let Some(ctx) = &self.lanes
+            && lanes::evaluate(self.simd, ctx, view.to_array(), batch, out)
+        {
+            let mut left = out.scalar & ((1u32 << batch.n) - 1);
+            while left != 0 {
+                let i = left.trailing_zeros() as usize;
+                let (p, pos) = at(i);
+                self.sample(p, pos, view).put(out, i);
+                left &= left - 1;
+            }
+            if ctx.tint.is_none() {
+                for i in 0..batch.n {
+                    if out.alpha[i] > 0.0 {
+                        let c = self.sampler.color(at(i).0, out.alpha[i]);
+                        for (ch, o) in out.color.iter_mut().enumerate() {
+                            o[i] = c[ch];
+                        }
+                    }
+                }
+            }
+            return;
+        }
+        for i in 0..batch.n {
+            let (p, pos) = at(i);
+            self.sample(p, pos, view).put(out, i);
+        }
+    }
+
     /// Casts one ray; returns RGB with the background composited and the accumulated opacity.
-    pub(crate) fn cast(&self, ray: &Ray, stats: &mut Stats) -> [f32; 4] {
+    ///
+    /// The walk runs ahead of compositing: it cuts the ray into intervals until a batch of
+    /// [`LANES`] sample positions is full, the batch is evaluated at once, and its samples are then
+    /// composited in ray order. The walk does not depend on compositing, so the samples composited
+    /// are exactly those the one-at-a-time loop would take; after early termination, the rest of
+    /// the last batch is discarded. Statistics count composited samples only.
+    pub(crate) fn cast(&self, ray: &Ray, stats: &mut Stats, scratch: &mut Scratch) -> [f32; 4] {
         stats.rays += 1;
         let (m, b) = self.index_from_scene;
         let origin = m * ray.origin + b;
@@ -253,62 +379,95 @@ impl<'a> Kernel<'a> {
             let t = k as f32 * step;
             (o_idx + d_idx * t, o_scene + d_scene * t)
         };
-
-        let mut acc = Accumulator { color: Vec3::ZERO, transparency: 1.0 };
         let walker = match (self.method, self.codes) {
             (Method::Reference, _) | (_, None) => None,
             (m, Some(codes)) => Some(Walker::new(codes, self.dims, d_idx * step, m == Method::New)),
         };
-        let Some(walker) = walker else {
-            // Every sample, in order: the same arithmetic as a Dense interval, without the walk.
-            for k in k0..=k1 {
+
+        let mut acc = Accumulator { color: Vec3::ZERO, transparency: 1.0 };
+        let mut events = [Event::Dense(Slot::Carried); LANES];
+        // The far end of the last coherent segment, reused as the next one's start (`sampleBuffered`).
+        let mut carried: Option<(i64, Sample)> = None;
+        let mut k = k0;
+        'ray: while k <= k1 {
+            // Walk until the batch is full (an interval adds at most two positions).
+            let batch = &mut scratch.batch;
+            batch.n = 0;
+            let mut n_events = 0;
+            let mut last_end: Option<(i64, Slot)> = carried.as_ref().map(|&(bk, _)| (bk, Slot::Carried));
+            while k <= k1 && batch.n + 2 <= LANES {
                 let (p, pos) = at(k);
-                let s = self.sample(p, pos, view, stats);
-                if s.alpha > 0.0 && self.composite(&mut acc, s.alpha, &s.shading, s.color) {
-                    stats.terminated += 1;
-                    break;
+                let interval = match &walker {
+                    Some(w) => {
+                        stats.fetches += 1;
+                        w.at(p, k, k1)
+                    }
+                    None => Interval::Dense,
+                };
+                let start = |batch: &mut Batch| match last_end {
+                    Some((bk, Slot::Fresh(i) | Slot::Reused(i))) if bk == k => Slot::Reused(i),
+                    Some((bk, Slot::Carried)) if bk == k => Slot::Carried,
+                    _ => Slot::Fresh(batch.push(p, pos)),
+                };
+                match interval {
+                    Interval::Empty { end } => {
+                        last_end = None;
+                        k = end;
+                    }
+                    Interval::Dense => {
+                        events[n_events] = Event::Dense(start(batch));
+                        n_events += 1;
+                        last_end = None;
+                        k += 1;
+                    }
+                    Interval::Coherent { end } => {
+                        let s0 = start(batch);
+                        let (p1, pos1) = at(end);
+                        let s1 = batch.push(p1, pos1);
+                        events[n_events] = Event::Segment { s0, s1, n: end - k };
+                        n_events += 1;
+                        last_end = Some((end, Slot::Fresh(s1)));
+                        k = end;
+                    }
                 }
             }
-            let c = acc.color + self.background * acc.transparency;
-            return [c.x, c.y, c.z, 1.0 - acc.transparency];
-        };
-        // The far end of the last coherent segment, reused as the next one's start (`sampleBuffered`).
-        let mut buffered: Option<(i64, Sample)> = None;
-        let mut k = k0;
-        while k <= k1 {
-            let (p, pos) = at(k);
-            stats.fetches += 1;
-            let interval = walker.at(p, k, k1);
-            let take = |buffered: &mut Option<(i64, Sample)>, stats: &mut Stats| match buffered.take() {
-                Some((bk, s)) if bk == k => s,
-                _ => self.sample(p, pos, view, stats),
-            };
-            let done = match interval {
-                Interval::Empty { end } => {
-                    buffered = None;
-                    k = end;
-                    false
-                }
-                Interval::Dense => {
-                    let s = take(&mut buffered, stats);
-                    k += 1;
-                    s.alpha > 0.0 && self.composite(&mut acc, s.alpha, &s.shading, s.color)
-                }
-                Interval::Coherent { end } => {
-                    let s0 = take(&mut buffered, stats);
-                    let (p1, pos1) = at(end);
-                    let s1 = self.sample(p1, pos1, view, stats);
-                    stats.segments += 1;
-                    let done = self.composite_segment(&mut acc, &s0, &s1, end - k);
-                    buffered = Some((end, s1));
-                    k = end;
-                    done
-                }
-            };
-            if done {
-                stats.terminated += 1;
+            if n_events == 0 {
                 break;
             }
+            self.evaluate(scratch, view);
+            let out = &scratch.out;
+            let mut take = |slot: Slot| match slot {
+                Slot::Fresh(i) => {
+                    let s = Sample::get(out, i);
+                    stats.samples += 1;
+                    stats.shaded += (s.alpha > 0.0) as u64;
+                    s
+                }
+                Slot::Reused(i) => Sample::get(out, i),
+                Slot::Carried => carried.map(|(_, s)| s).unwrap_or_default(),
+            };
+            for &event in &events[..n_events] {
+                let done = match event {
+                    Event::Dense(slot) => {
+                        let s = take(slot);
+                        s.alpha > 0.0 && self.composite(&mut acc, s.alpha, &s.shading, s.color)
+                    }
+                    Event::Segment { s0, s1, n } => {
+                        let (a, b) = (take(s0), take(Slot::Fresh(s1)));
+                        stats.segments += 1;
+                        self.composite_segment(&mut acc, &a, &b, n)
+                    }
+                };
+                if done {
+                    stats.terminated += 1;
+                    break 'ray;
+                }
+            }
+            carried = match last_end {
+                Some((bk, Slot::Fresh(i) | Slot::Reused(i))) => Some((bk, Sample::get(out, i))),
+                Some((_, Slot::Carried)) => carried,
+                None => None,
+            };
         }
         let c = acc.color + self.background * acc.transparency;
         [c.x, c.y, c.z, 1.0 - acc.transparency]
@@ -367,5 +526,67 @@ impl<'a> Kernel<'a> {
     pub fn range(&self, ray: &Ray) -> Option<(i64, i64)> {
         let (m, b) = self.index_from_scene;
         self.sample_range(m * ray.origin + b, m * ray.dir, ray)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::camera::Placement;
+    use crate::shade::{Light, Material};
+    use crate::transfer::OpacityVolume;
+
+    /// Each lane of each SIMD path equals the scalar sample field by field, at random positions
+    /// (inside, on and beyond the border) of a random volume.
+    #[test]
+    fn lanes_equal_the_scalar_sample() {
+        let dims = [6, 5, 7];
+        let n: usize = dims.iter().product();
+        let mut x = 987654321u32;
+        let mut rnd = move || {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            x
+        };
+        let op: Vec<u16> = (0..n).map(|_| if rnd() % 3 == 0 { 0 } else { (rnd() % 65536) as u16 }).collect();
+        let o = OpacityVolume::from_parts(
+            dims,
+            op,
+            VoxelColor::ByOpacity { semi: [0.2, 0.4, 0.6], opaque: [1.0, 0.9, 0.8] },
+        );
+        let v = crate::Volume::from_scalars(dims, crate::Scalars::U8(vec![0; n])).unwrap();
+        let lights = [
+            Light::Directional { towards: [0.3, 0.5, 0.8], color: [1.0, 0.9, 0.8] },
+            Light::Point { position: [0.3, -0.8, 1.5], color: [0.5, 0.6, 0.7], reference_distance: 0.0 },
+        ];
+        for simd in [Simd::Avx2, Simd::Avx512] {
+            if !simd.available() {
+                continue;
+            }
+            let settings = super::super::RenderSettings { simd, ..Default::default() };
+            let scene = Scene::new(&o, &v.geometry(), &Placement::default(), &lights, &Material::default(), settings);
+            let k = Kernel::new(&scene);
+            assert_eq!(k.simd(), simd);
+            let view = Vec3::new(0.1, -0.7, 0.7).normalize();
+            for _ in 0..200 {
+                let mut s = Scratch::default();
+                for _ in 0..LANES {
+                    let p = Vec3::new(rnd() as f32, rnd() as f32, rnd() as f32) / u32::MAX as f32 * 8.0 - 0.5;
+                    s.batch.push(p, p * 0.1);
+                }
+                k.evaluate(&mut s, view);
+                for i in 0..LANES {
+                    let p = Vec3::new(s.batch.p[0][i], s.batch.p[1][i], s.batch.p[2][i]);
+                    let pos = Vec3::new(s.batch.pos[0][i], s.batch.pos[1][i], s.batch.pos[2][i]);
+                    let want = k.sample(p, pos, view);
+                    let got = Sample::get(&s.out, i);
+                    assert_eq!(got.alpha.to_bits(), want.alpha.to_bits(), "{} alpha at {p}", simd.name());
+                    assert_eq!(got.shading, want.shading, "{} shading at {p}", simd.name());
+                    assert_eq!(got.color, want.color, "{} colour at {p}", simd.name());
+                }
+            }
+        }
     }
 }

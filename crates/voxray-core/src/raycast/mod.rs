@@ -4,6 +4,7 @@
 //! computed alone from immutable inputs, so the image is bit-identical for any thread count; the
 //! statistics are integer sums and equally deterministic.
 
+mod lanes;
 mod march;
 pub mod sample;
 
@@ -23,6 +24,7 @@ use crate::image::{Image, luminance};
 use crate::shade::{Light, Material, Shader};
 use crate::transfer::OpacityVolume;
 use crate::volume::Geometry;
+pub use lanes::Simd;
 pub use sample::Interpolation;
 
 /// Settings of one render (SPEC §1).
@@ -44,6 +46,9 @@ pub struct RenderSettings {
     pub method: Method,
     /// How coherent segments are composited (method `new`).
     pub segments: SegmentMode,
+    /// Which SIMD lanes sample (every path gives the same image bytes).
+    #[serde(default)]
+    pub simd: Simd,
 }
 
 /// How a coherent segment is composited (SPEC §6, future direction 1).
@@ -78,6 +83,7 @@ impl Default for RenderSettings {
             interpolation: Interpolation::Trilinear,
             method: Method::Reference,
             segments: SegmentMode::Loop,
+            simd: Simd::Auto,
         }
     }
 }
@@ -276,10 +282,11 @@ pub fn render_with_progress(
             let (x0, y0) = ((t % tiles_x) * TILE, (t / tiles_x) * TILE);
             let (x1, y1) = ((x0 + TILE).min(width), (y0 + TILE).min(height));
             let mut stats = Stats::default();
+            let mut scratch = march::Scratch::default();
             let mut px = Vec::with_capacity((x1 - x0) * (y1 - y0));
             for y in y0..y1 {
                 for x in x0..x1 {
-                    px.push(kernel.cast(&camera.ray(x, y, width, height), &mut stats));
+                    px.push(kernel.cast(&camera.ray(x, y, width, height), &mut stats, &mut scratch));
                 }
             }
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);

@@ -1,0 +1,150 @@
+//! The lanes with AVX2: 8 samples per vector.
+
+use std::arch::x86_64::*;
+
+use super::{Batch, Evaluated, LANES, LaneContext, Lanes, evaluate_lanes};
+
+/// AVX2 vectors of 8 lanes; masks are all-ones float lanes.
+pub(super) struct Avx2;
+
+// SAFETY: every method runs AVX2 instructions; `Avx2` is only used by `evaluate`, which runs with
+// AVX2 enabled. Each intrinsic call below is sound under that feature.
+unsafe impl Lanes for Avx2 {
+    const N: usize = 8;
+    type F = __m256;
+    type I = __m256i;
+    type M = __m256;
+
+    #[inline(always)]
+    fn splat(x: f32) -> __m256 {
+        unsafe { _mm256_set1_ps(x) }
+    }
+    #[inline(always)]
+    fn load(a: &[f32; LANES], at: usize) -> __m256 {
+        assert!(at + 8 <= LANES);
+        // SAFETY: 8 floats from `at` lie inside `a`.
+        unsafe { _mm256_loadu_ps(a.as_ptr().add(at)) }
+    }
+    #[inline(always)]
+    fn store(v: __m256, a: &mut [f32; LANES], at: usize) {
+        assert!(at + 8 <= LANES);
+        // SAFETY: as in `load`.
+        unsafe { _mm256_storeu_ps(a.as_mut_ptr().add(at), v) }
+    }
+    #[inline(always)]
+    fn add(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_add_ps(a, b) }
+    }
+    #[inline(always)]
+    fn sub(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_sub_ps(a, b) }
+    }
+    #[inline(always)]
+    fn mul(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_mul_ps(a, b) }
+    }
+    #[inline(always)]
+    fn div(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_div_ps(a, b) }
+    }
+    #[inline(always)]
+    fn sqrt(a: __m256) -> __m256 {
+        unsafe { _mm256_sqrt_ps(a) }
+    }
+    #[inline(always)]
+    fn max(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_max_ps(a, b) }
+    }
+    #[inline(always)]
+    fn min(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_min_ps(a, b) }
+    }
+    #[inline(always)]
+    fn neg(a: __m256) -> __m256 {
+        unsafe { _mm256_xor_ps(a, _mm256_set1_ps(-0.0)) }
+    }
+    #[inline(always)]
+    fn gt(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_cmp_ps::<_CMP_GT_OQ>(a, b) }
+    }
+    #[inline(always)]
+    fn select(m: __m256, t: __m256, f: __m256) -> __m256 {
+        unsafe { _mm256_blendv_ps(f, t, m) }
+    }
+    #[inline(always)]
+    fn and(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_and_ps(a, b) }
+    }
+    #[inline(always)]
+    fn and_not(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_andnot_ps(b, a) }
+    }
+    #[inline(always)]
+    fn bits(m: __m256) -> u32 {
+        (unsafe { _mm256_movemask_ps(m) }) as u32
+    }
+    #[inline(always)]
+    fn isplat(x: i32) -> __m256i {
+        unsafe { _mm256_set1_epi32(x) }
+    }
+    #[inline(always)]
+    fn iadd(a: __m256i, b: __m256i) -> __m256i {
+        unsafe { _mm256_add_epi32(a, b) }
+    }
+    #[inline(always)]
+    fn imul(a: __m256i, b: __m256i) -> __m256i {
+        unsafe { _mm256_mullo_epi32(a, b) }
+    }
+    #[inline(always)]
+    fn ilt(a: __m256i, b: __m256i) -> __m256 {
+        unsafe { _mm256_castsi256_ps(_mm256_cmpgt_epi32(b, a)) }
+    }
+    #[inline(always)]
+    fn iselect(m: __m256, t: __m256i, f: __m256i) -> __m256i {
+        unsafe { _mm256_castps_si256(_mm256_blendv_ps(_mm256_castsi256_ps(f), _mm256_castsi256_ps(t), m)) }
+    }
+    #[inline(always)]
+    fn to_int(a: __m256) -> __m256i {
+        unsafe { _mm256_cvttps_epi32(a) }
+    }
+    #[inline(always)]
+    fn to_float(a: __m256i) -> __m256 {
+        unsafe { _mm256_cvtepi32_ps(a) }
+    }
+    #[inline(always)]
+    unsafe fn gather_pair(v: &[u16], i: __m256i) -> (__m256, __m256) {
+        // SAFETY: the caller guarantees both voxels of every lane lie in `v`.
+        unsafe {
+            let w = _mm256_i32gather_epi32::<2>(v.as_ptr().cast::<i32>(), i);
+            let lo = _mm256_and_si256(w, _mm256_set1_epi32(0xffff));
+            (_mm256_cvtepi32_ps(lo), _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(w)))
+        }
+    }
+    #[inline(always)]
+    unsafe fn gather_corner(v: &[u16], i: __m256i, m: __m256) -> (__m256, __m256) {
+        // SAFETY: lanes without a neighbour read the pair ending at `i` (`i ≥ 1`), the others the
+        // pair starting there; the caller guarantees both lie in `v`.
+        unsafe {
+            let at = _mm256_add_epi32(i, Self::iselect(m, _mm256_set1_epi32(0), _mm256_set1_epi32(-1)));
+            let w = _mm256_i32gather_epi32::<2>(v.as_ptr().cast::<i32>(), at);
+            let hi = _mm256_srli_epi32::<16>(w);
+            let lo = Self::iselect(m, _mm256_and_si256(w, _mm256_set1_epi32(0xffff)), hi);
+            (_mm256_cvtepi32_ps(lo), _mm256_cvtepi32_ps(hi))
+        }
+    }
+}
+
+/// Evaluates `batch` 8 lanes at a time.
+///
+/// # Safety
+/// The CPU has AVX2; `ctx` satisfies [`LaneContext::supports`].
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn evaluate(ctx: &LaneContext, view: [f32; 3], batch: &Batch, out: &mut Evaluated) {
+    out.scalar = 0;
+    let mut at = 0;
+    while at < batch.n {
+        // SAFETY: AVX2 is enabled here; the caller vouches for `ctx`.
+        unsafe { evaluate_lanes::<Avx2>(ctx, view, batch, at, out) };
+        at += Avx2::N;
+    }
+}

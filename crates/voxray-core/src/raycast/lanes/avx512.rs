@@ -1,0 +1,146 @@
+//! The lanes with AVX-512F: 16 samples per vector, masks in mask registers.
+
+use std::arch::x86_64::*;
+
+use super::{Batch, Evaluated, LANES, LaneContext, Lanes, evaluate_lanes};
+
+/// AVX-512F vectors of 16 lanes.
+pub(super) struct Avx512;
+
+// SAFETY: every method runs AVX-512F instructions; `Avx512` is only used by `evaluate`, which runs
+// with AVX-512F enabled. Each intrinsic call below is sound under that feature.
+unsafe impl Lanes for Avx512 {
+    const N: usize = 16;
+    type F = __m512;
+    type I = __m512i;
+    type M = __mmask16;
+
+    #[inline(always)]
+    fn splat(x: f32) -> __m512 {
+        unsafe { _mm512_set1_ps(x) }
+    }
+    #[inline(always)]
+    fn load(a: &[f32; LANES], at: usize) -> __m512 {
+        assert!(at + 16 <= LANES);
+        // SAFETY: 16 floats from `at` lie inside `a`.
+        unsafe { _mm512_loadu_ps(a.as_ptr().add(at)) }
+    }
+    #[inline(always)]
+    fn store(v: __m512, a: &mut [f32; LANES], at: usize) {
+        assert!(at + 16 <= LANES);
+        // SAFETY: as in `load`.
+        unsafe { _mm512_storeu_ps(a.as_mut_ptr().add(at), v) }
+    }
+    #[inline(always)]
+    fn add(a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_add_ps(a, b) }
+    }
+    #[inline(always)]
+    fn sub(a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_sub_ps(a, b) }
+    }
+    #[inline(always)]
+    fn mul(a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_mul_ps(a, b) }
+    }
+    #[inline(always)]
+    fn div(a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_div_ps(a, b) }
+    }
+    #[inline(always)]
+    fn sqrt(a: __m512) -> __m512 {
+        unsafe { _mm512_sqrt_ps(a) }
+    }
+    #[inline(always)]
+    fn max(a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_max_ps(a, b) }
+    }
+    #[inline(always)]
+    fn min(a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_min_ps(a, b) }
+    }
+    #[inline(always)]
+    fn neg(a: __m512) -> __m512 {
+        unsafe { _mm512_castsi512_ps(_mm512_xor_si512(_mm512_castps_si512(a), _mm512_set1_epi32(i32::MIN))) }
+    }
+    #[inline(always)]
+    fn gt(a: __m512, b: __m512) -> __mmask16 {
+        unsafe { _mm512_cmp_ps_mask::<_CMP_GT_OQ>(a, b) }
+    }
+    #[inline(always)]
+    fn select(m: __mmask16, t: __m512, f: __m512) -> __m512 {
+        unsafe { _mm512_mask_blend_ps(m, f, t) }
+    }
+    #[inline(always)]
+    fn and(a: __mmask16, b: __mmask16) -> __mmask16 {
+        a & b
+    }
+    #[inline(always)]
+    fn and_not(a: __mmask16, b: __mmask16) -> __mmask16 {
+        a & !b
+    }
+    #[inline(always)]
+    fn bits(m: __mmask16) -> u32 {
+        m as u32
+    }
+    #[inline(always)]
+    fn isplat(x: i32) -> __m512i {
+        unsafe { _mm512_set1_epi32(x) }
+    }
+    #[inline(always)]
+    fn iadd(a: __m512i, b: __m512i) -> __m512i {
+        unsafe { _mm512_add_epi32(a, b) }
+    }
+    #[inline(always)]
+    fn imul(a: __m512i, b: __m512i) -> __m512i {
+        unsafe { _mm512_mullo_epi32(a, b) }
+    }
+    #[inline(always)]
+    fn ilt(a: __m512i, b: __m512i) -> __mmask16 {
+        unsafe { _mm512_cmplt_epi32_mask(a, b) }
+    }
+    #[inline(always)]
+    fn iselect(m: __mmask16, t: __m512i, f: __m512i) -> __m512i {
+        unsafe { _mm512_mask_blend_epi32(m, f, t) }
+    }
+    #[inline(always)]
+    fn to_int(a: __m512) -> __m512i {
+        unsafe { _mm512_cvttps_epi32(a) }
+    }
+    #[inline(always)]
+    fn to_float(a: __m512i) -> __m512 {
+        unsafe { _mm512_cvtepi32_ps(a) }
+    }
+    #[inline(always)]
+    unsafe fn gather_pair(v: &[u16], i: __m512i) -> (__m512, __m512) {
+        // SAFETY: the caller guarantees both voxels of every lane lie in `v`.
+        unsafe {
+            let w = _mm512_i32gather_epi32::<2>(i, v.as_ptr().cast::<i32>());
+            let lo = _mm512_and_si512(w, _mm512_set1_epi32(0xffff));
+            (_mm512_cvtepi32_ps(lo), _mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(w)))
+        }
+    }
+    #[inline(always)]
+    unsafe fn gather_corner(v: &[u16], i: __m512i, m: __mmask16) -> (__m512, __m512) {
+        // SAFETY: lanes without a neighbour read the pair ending at `i` (`i ≥ 1`), the others the
+        // pair starting there; the caller guarantees both lie in `v`.
+        unsafe {
+            let at = _mm512_mask_blend_epi32(m, _mm512_sub_epi32(i, _mm512_set1_epi32(1)), i);
+            let w = _mm512_i32gather_epi32::<2>(at, v.as_ptr().cast::<i32>());
+            let hi = _mm512_srli_epi32::<16>(w);
+            let lo = _mm512_mask_blend_epi32(m, hi, _mm512_and_si512(w, _mm512_set1_epi32(0xffff)));
+            (_mm512_cvtepi32_ps(lo), _mm512_cvtepi32_ps(hi))
+        }
+    }
+}
+
+/// Evaluates `batch` 16 lanes at a time.
+///
+/// # Safety
+/// The CPU has AVX-512F; `ctx` satisfies [`LaneContext::supports`].
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn evaluate(ctx: &LaneContext, view: [f32; 3], batch: &Batch, out: &mut Evaluated) {
+    out.scalar = 0;
+    // SAFETY: AVX-512F is enabled here; the caller vouches for `ctx`.
+    unsafe { evaluate_lanes::<Avx512>(ctx, view, batch, 0, out) };
+}

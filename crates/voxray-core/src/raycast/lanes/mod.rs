@@ -1,0 +1,468 @@
+//! Samples in SIMD lanes: up to [`LANES`] samples of one ray (opacity, gradient, Phong shading and
+//! colour) computed side by side with AVX2 (8 lanes) or AVX-512 (16 lanes), chosen at run time, so
+//! the binary still runs on any x86-64 (scalar path).
+//!
+//! Invariant: every lane performs the scalar kernel's IEEE operations in the scalar kernel's order
+//! (no fused multiply-add, no approximate reciprocals), so a lane's result is bit-identical to
+//! [`super::Kernel`]'s scalar sample. Lanes the vector code does not cover — cells at the volume's
+//! border, whose gradient takes the six clamped taps — are flagged for the caller to compute scalar.
+
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+
+use serde::{Deserialize, Serialize};
+
+use crate::shade::KernelLight;
+use crate::transfer::OPACITY_ONE;
+
+/// Samples evaluated together (AVX-512 width; AVX2 takes them in two halves).
+pub(crate) const LANES: usize = 16;
+
+/// Which instruction set the sample lanes use.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Simd {
+    /// The widest this CPU has.
+    #[default]
+    Auto,
+    /// One sample at a time.
+    Scalar,
+    /// 8 lanes (x86-64 AVX2).
+    Avx2,
+    /// 16 lanes (x86-64 AVX-512F).
+    Avx512,
+}
+
+impl Simd {
+    /// Name as the command line spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Simd::Auto => "auto",
+            Simd::Scalar => "scalar",
+            Simd::Avx2 => "avx2",
+            Simd::Avx512 => "avx512",
+        }
+    }
+    /// Parses a command-line name.
+    pub fn parse(s: &str) -> Option<Simd> {
+        [Simd::Auto, Simd::Scalar, Simd::Avx2, Simd::Avx512].into_iter().find(|m| m.name() == s)
+    }
+    /// Whether this CPU runs the path (`Auto` and `Scalar` always do).
+    pub fn available(self) -> bool {
+        match self {
+            Simd::Auto | Simd::Scalar => true,
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+    /// The path a render asking for `self` takes: `Auto` becomes the widest available one, and a
+    /// path this CPU lacks falls back to the next narrower one.
+    pub fn resolve(self) -> Simd {
+        let order = [Simd::Avx512, Simd::Avx2, Simd::Scalar];
+        let start = match self {
+            Simd::Auto | Simd::Avx512 => 0,
+            Simd::Avx2 => 1,
+            Simd::Scalar => 2,
+        };
+        order[start..].iter().copied().find(|s| s.available()).unwrap_or(Simd::Scalar)
+    }
+}
+
+/// Positions of up to [`LANES`] samples, structure of arrays: index space and scene space.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Batch {
+    pub n: usize,
+    pub p: [[f32; LANES]; 3],
+    pub pos: [[f32; LANES]; 3],
+}
+
+impl Batch {
+    /// Appends a sample; returns its lane.
+    #[inline]
+    pub fn push(&mut self, p: glam::Vec3, pos: glam::Vec3) -> usize {
+        let i = self.n;
+        for a in 0..3 {
+            self.p[a][i] = p[a];
+            self.pos[a][i] = pos[a];
+        }
+        self.n += 1;
+        i
+    }
+}
+
+/// What the lanes computed: opacity, shading terms and material colour per lane (all zero where the
+/// opacity is zero), and the lanes left for the scalar kernel.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Evaluated {
+    pub alpha: [f32; LANES],
+    pub diffuse: [[f32; LANES]; 3],
+    pub specular: [[f32; LANES]; 3],
+    pub color: [[f32; LANES]; 3],
+    /// Bit `i`: lane `i` has non-zero opacity but its gradient needs the scalar border taps.
+    pub scalar: u32,
+}
+
+/// The read-only inputs of the lanes: the opacity volume, the gradient's scene transform and the
+/// lighting, prepared by the kernel.
+pub(crate) struct LaneContext<'a> {
+    pub opacity: &'a [u16],
+    pub dims: [i32; 3],
+    pub stride_y: i32,
+    pub stride_z: i32,
+    pub max: [f32; 3],
+    /// Columns of the index-to-scene gradient matrix.
+    pub to_scene: [[f32; 3]; 3],
+    pub lights: &'a [KernelLight],
+    pub ka: f32,
+    pub kd: f32,
+    pub ks: f32,
+    /// Whole specular exponent.
+    pub power: u32,
+    /// Colour by opacity: `semi + (opaque − semi)·α`, as (semi, opaque − semi); `None` when colour is
+    /// per voxel (the caller fills it in).
+    pub tint: Option<([f32; 3], [f32; 3])>,
+}
+
+impl LaneContext<'_> {
+    /// Whether the lanes can take this volume: every axis at least 4 voxels (so a safe interior
+    /// cell exists) and indices that fit the gathers' 32-bit offsets.
+    pub fn supports(dims: [usize; 3]) -> bool {
+        dims.iter().all(|&d| d >= 4) && dims.iter().product::<usize>() < (i32::MAX as usize) / 2
+    }
+}
+
+/// Evaluates `batch` with `simd` (a resolved, available, non-scalar path). Returns false, computing
+/// nothing, when the path is not compiled in.
+/// `view` is the unit direction from the samples towards the eye.
+pub(crate) fn evaluate(simd: Simd, ctx: &LaneContext, view: [f32; 3], batch: &Batch, out: &mut Evaluated) -> bool {
+    match simd {
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2 => {
+            // SAFETY: `simd` was resolved against the running CPU's features.
+            unsafe { avx2::evaluate(ctx, view, batch, out) };
+            true
+        }
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => {
+            // SAFETY: as above.
+            unsafe { avx512::evaluate(ctx, view, batch, out) };
+            true
+        }
+        _ => false,
+    }
+}
+
+/// The vector operations the lanes need. Implementations wrap one instruction set's intrinsics; every
+/// method is `#[inline(always)]` so that it compiles inside the `#[target_feature]` entry point.
+///
+/// # Safety
+/// Implementations may only be used from code running with their instruction set enabled.
+pub(crate) unsafe trait Lanes {
+    const N: usize;
+    type F: Copy;
+    type I: Copy;
+    type M: Copy;
+
+    fn splat(x: f32) -> Self::F;
+    /// Loads `N` floats from `a[at..]`.
+    fn load(a: &[f32; LANES], at: usize) -> Self::F;
+    fn store(v: Self::F, a: &mut [f32; LANES], at: usize);
+    fn add(a: Self::F, b: Self::F) -> Self::F;
+    fn sub(a: Self::F, b: Self::F) -> Self::F;
+    fn mul(a: Self::F, b: Self::F) -> Self::F;
+    fn div(a: Self::F, b: Self::F) -> Self::F;
+    fn sqrt(a: Self::F) -> Self::F;
+    /// `maxps` semantics: `b` where either is NaN.
+    fn max(a: Self::F, b: Self::F) -> Self::F;
+    fn min(a: Self::F, b: Self::F) -> Self::F;
+    fn neg(a: Self::F) -> Self::F;
+    fn gt(a: Self::F, b: Self::F) -> Self::M;
+    /// `t` where `m`, else `f`.
+    fn select(m: Self::M, t: Self::F, f: Self::F) -> Self::F;
+    fn and(a: Self::M, b: Self::M) -> Self::M;
+    fn and_not(a: Self::M, b: Self::M) -> Self::M;
+    fn bits(m: Self::M) -> u32;
+
+    fn isplat(x: i32) -> Self::I;
+    fn iadd(a: Self::I, b: Self::I) -> Self::I;
+    fn imul(a: Self::I, b: Self::I) -> Self::I;
+    fn ilt(a: Self::I, b: Self::I) -> Self::M;
+    fn iselect(m: Self::M, t: Self::I, f: Self::I) -> Self::I;
+    /// Truncation towards zero.
+    fn to_int(a: Self::F) -> Self::I;
+    fn to_float(a: Self::I) -> Self::F;
+    /// The voxels `v[i]` and `v[i + 1]` of each lane as floats, read as one 32-bit gather.
+    ///
+    /// # Safety
+    /// `i + 1 < v.len()` in every lane.
+    unsafe fn gather_pair(v: &[u16], i: Self::I) -> (Self::F, Self::F);
+    /// The voxel `v[i + 1]` where `m`, else `v[i]`, and `v[i + 1]` (a cell's two x corners,
+    /// `m` = the cell has an x neighbour).
+    ///
+    /// # Safety
+    /// `i + 1 < v.len()` where `m`, `1 ≤ i < v.len()` elsewhere.
+    unsafe fn gather_corner(v: &[u16], i: Self::I, m: Self::M) -> (Self::F, Self::F);
+}
+
+#[inline(always)]
+fn lerp<L: Lanes>(a: L::F, b: L::F, t: L::F) -> L::F {
+    L::add(a, L::mul(t, L::sub(b, a)))
+}
+
+#[inline(always)]
+fn dot<L: Lanes>(a: [L::F; 3], b: [L::F; 3]) -> L::F {
+    L::add(L::add(L::mul(a[0], b[0]), L::mul(a[1], b[1])), L::mul(a[2], b[2]))
+}
+
+/// One x row of a cell's corners blended at `fx` (`x00` of `Sampler::trilinear`).
+#[inline(always)]
+fn corner_row<L: Lanes>(v: &[u16], r: L::I, has_next: L::M, fx: L::F) -> L::F {
+    // SAFETY: the caller's rows are clamped cell corners (see `evaluate_lanes`).
+    let (a, b) = unsafe { L::gather_corner(v, r, has_next) };
+    lerp::<L>(a, b, fx)
+}
+
+/// The voxels `V(ox, oy, oz)` and `V(ox + 1, oy, oz)` around base voxels `b`.
+///
+/// # Safety
+/// Both lie inside `v` in every lane.
+#[inline(always)]
+unsafe fn pair<L: Lanes>(v: &[u16], b: L::I, sy: L::I, sz: L::I, ox: i32, oy: i32, oz: i32) -> (L::F, L::F) {
+    let r = L::iadd(L::iadd(b, L::isplat(ox)), L::iadd(L::imul(L::isplat(oy), sy), L::imul(L::isplat(oz), sz)));
+    // SAFETY: the caller's contract.
+    unsafe { L::gather_pair(v, r) }
+}
+
+#[inline(always)]
+fn lerp2<L: Lanes>(a: L::F, b: L::F, c: L::F, d: L::F, s: L::F, t: L::F) -> L::F {
+    lerp::<L>(lerp::<L>(a, b, s), lerp::<L>(c, d, s), t)
+}
+
+/// One axis of `Sampler::gradient_interior` from its four layers.
+#[inline(always)]
+fn axis<L: Lanes>(m1: L::F, c0: L::F, c1: L::F, c2: L::F, t: L::F) -> L::F {
+    let one_t = L::sub(L::splat(1.0), t);
+    L::mul(L::add(L::mul(one_t, L::sub(c1, m1)), L::mul(t, L::sub(c2, c0))), L::splat(0.5))
+}
+
+/// Evaluates lanes `at .. at + L::N` of `batch` into `out` (lanes past `batch.n` hold stale but
+/// finite positions and are ignored by the caller).
+///
+/// # Safety
+/// Runs with `L`'s instruction set; `ctx` satisfies [`LaneContext::supports`] and its `opacity` has
+/// `dims` voxels.
+#[inline(always)]
+pub(crate) unsafe fn evaluate_lanes<L: Lanes>(
+    ctx: &LaneContext,
+    view: [f32; 3],
+    batch: &Batch,
+    at: usize,
+    out: &mut Evaluated,
+) {
+    let v = ctx.opacity;
+    let zero = L::splat(0.0);
+    let mut p = [zero; 3];
+    let mut f = [zero; 3];
+    let mut i = [L::isplat(0); 3];
+    let mut has_next = [L::gt(zero, zero); 3];
+    let mut interior = [L::gt(zero, zero); 3];
+    for a in 0..3 {
+        // `Vec3::clamp`: max with 0, then min with the far face.
+        p[a] = L::min(L::max(L::load(&batch.p[a], at), zero), L::splat(ctx.max[a]));
+        i[a] = L::to_int(p[a]);
+        f[a] = L::sub(p[a], L::to_float(i[a]));
+        let n = L::isplat(ctx.dims[a]);
+        has_next[a] = L::ilt(L::iadd(i[a], L::isplat(1)), n);
+        interior[a] = L::and(L::ilt(L::isplat(0), i[a]), L::ilt(L::iadd(i[a], L::isplat(2)), n));
+    }
+    let (sy, sz) = (L::isplat(ctx.stride_y), L::isplat(ctx.stride_z));
+    let base = L::iadd(L::iadd(i[0], L::imul(i[1], sy)), L::imul(i[2], sz));
+    let zi = L::isplat(0);
+    let dy = L::iselect(has_next[1], sy, zi);
+    let dz = L::iselect(has_next[2], sz, zi);
+
+    // Trilinear opacity, as `Sampler::trilinear`. Corners: a lane without an x neighbour sits on
+    // the far x face, so its row index is at least 1 (dims ≥ 4) and the pair ending there exists.
+    let x00 = corner_row::<L>(v, base, has_next[0], f[0]);
+    let x10 = corner_row::<L>(v, L::iadd(base, dy), has_next[0], f[0]);
+    let x01 = corner_row::<L>(v, L::iadd(base, dz), has_next[0], f[0]);
+    let x11 = corner_row::<L>(v, L::iadd(L::iadd(base, dz), dy), has_next[0], f[0]);
+    let y0 = lerp::<L>(x00, x10, f[1]);
+    let y1 = lerp::<L>(x01, x11, f[1]);
+    let raw = lerp::<L>(y0, y1, f[2]);
+    let alpha = L::mul(raw, L::splat(1.0 / OPACITY_ONE));
+    let lit = L::gt(alpha, zero);
+    L::store(L::select(lit, alpha, zero), &mut out.alpha, at);
+    let lit_bits = L::bits(lit);
+    if lit_bits == 0 {
+        for c in 0..3 {
+            L::store(zero, &mut out.diffuse[c], at);
+            L::store(zero, &mut out.specular[c], at);
+            L::store(zero, &mut out.color[c], at);
+        }
+        return;
+    }
+    let inside = L::and(L::and(interior[0], interior[1]), interior[2]);
+    out.scalar |= L::bits(L::and_not(lit, inside)) << at;
+
+    // Gradient, as `Sampler::gradient_interior`, on interior cells; other lanes read a safe
+    // interior cell and are discarded. Every read below lies within one voxel below and two above
+    // an interior cell, so inside the volume.
+    let gmask = L::and(inside, lit);
+    let safe = L::iadd(L::iadd(L::isplat(1), sy), sz);
+    let b = L::iselect(gmask, base, safe);
+    let (fx, fy, fz) = (f[0], f[1], f[2]);
+    // SAFETY (all `pair` calls): see above.
+    // The cell's own four rows: V(0|1, dy, dz), dy, dz ∈ {0, 1}.
+    let (c00, c10, c01, c11) = unsafe {
+        (
+            pair::<L>(v, b, sy, sz, 0, 0, 0),
+            pair::<L>(v, b, sy, sz, 0, 1, 0),
+            pair::<L>(v, b, sy, sz, 0, 0, 1),
+            pair::<L>(v, b, sy, sz, 0, 1, 1),
+        )
+    };
+    // x layers −1 and 2: V(−1, ·) from the pairs at x − 1, V(2, ·) from those at x + 1.
+    let (m00, m10, m01, m11) = unsafe {
+        (
+            pair::<L>(v, b, sy, sz, -1, 0, 0).0,
+            pair::<L>(v, b, sy, sz, -1, 1, 0).0,
+            pair::<L>(v, b, sy, sz, -1, 0, 1).0,
+            pair::<L>(v, b, sy, sz, -1, 1, 1).0,
+        )
+    };
+    let (p00, p10, p01, p11) = unsafe {
+        (
+            pair::<L>(v, b, sy, sz, 1, 0, 0).1,
+            pair::<L>(v, b, sy, sz, 1, 1, 0).1,
+            pair::<L>(v, b, sy, sz, 1, 0, 1).1,
+            pair::<L>(v, b, sy, sz, 1, 1, 1).1,
+        )
+    };
+    // x layers: lerp(lerp(V(k,0,0), V(k,1,0), fy), lerp(V(k,0,1), V(k,1,1), fy), fz).
+    let gx = axis::<L>(
+        lerp2::<L>(m00, m10, m01, m11, fy, fz),
+        lerp2::<L>(c00.0, c10.0, c01.0, c11.0, fy, fz),
+        lerp2::<L>(c00.1, c10.1, c01.1, c11.1, fy, fz),
+        lerp2::<L>(p00, p10, p01, p11, fy, fz),
+        fx,
+    );
+    // y layers: lerp(lerp(V(0,k,0), V(0,k,1), fz), lerp(V(1,k,0), V(1,k,1), fz), fx).
+    let (ym0, ym1, yp0, yp1) = unsafe {
+        (
+            pair::<L>(v, b, sy, sz, 0, -1, 0),
+            pair::<L>(v, b, sy, sz, 0, -1, 1),
+            pair::<L>(v, b, sy, sz, 0, 2, 0),
+            pair::<L>(v, b, sy, sz, 0, 2, 1),
+        )
+    };
+    let gy = axis::<L>(
+        lerp2::<L>(ym0.0, ym1.0, ym0.1, ym1.1, fz, fx),
+        lerp2::<L>(c00.0, c01.0, c00.1, c01.1, fz, fx),
+        lerp2::<L>(c10.0, c11.0, c10.1, c11.1, fz, fx),
+        lerp2::<L>(yp0.0, yp1.0, yp0.1, yp1.1, fz, fx),
+        fy,
+    );
+    // z layers: lerp(lerp(V(0,0,k), V(1,0,k), fx), lerp(V(0,1,k), V(1,1,k), fx), fy).
+    let (zm0, zm1, zp0, zp1) = unsafe {
+        (
+            pair::<L>(v, b, sy, sz, 0, 0, -1),
+            pair::<L>(v, b, sy, sz, 0, 1, -1),
+            pair::<L>(v, b, sy, sz, 0, 0, 2),
+            pair::<L>(v, b, sy, sz, 0, 1, 2),
+        )
+    };
+    let gz = axis::<L>(
+        lerp2::<L>(zm0.0, zm0.1, zm1.0, zm1.1, fx, fy),
+        lerp2::<L>(c00.0, c00.1, c10.0, c10.1, fx, fy),
+        lerp2::<L>(c01.0, c01.1, c11.0, c11.1, fx, fy),
+        lerp2::<L>(zp0.0, zp0.1, zp1.0, zp1.1, fx, fy),
+        fz,
+    );
+    let inv = L::splat(1.0 / OPACITY_ONE);
+    let g = [L::mul(gx, inv), L::mul(gy, inv), L::mul(gz, inv)];
+    // Scene space, as `Mat3 * Vec3`: x_axis·gx + y_axis·gy + z_axis·gz.
+    let m = &ctx.to_scene;
+    let mut gs = [zero; 3];
+    for (c, out) in gs.iter_mut().enumerate() {
+        let t = L::add(L::mul(L::splat(m[0][c]), g[0]), L::mul(L::splat(m[1][c]), g[1]));
+        *out = L::add(t, L::mul(L::splat(m[2][c]), g[2]));
+    }
+
+    // Phong, as `Shader::shade`.
+    let len2 = dot::<L>(gs, gs);
+    let shaded = L::gt(len2, L::splat(1e-20));
+    let r = L::div(L::splat(1.0), L::sqrt(len2));
+    let n = [L::mul(L::neg(gs[0]), r), L::mul(L::neg(gs[1]), r), L::mul(L::neg(gs[2]), r)];
+    let ambient = L::splat(ctx.ka);
+    let mut diffuse = [ambient; 3];
+    let mut specular = [zero; 3];
+    let view = [L::splat(view[0]), L::splat(view[1]), L::splat(view[2])];
+    for light in ctx.lights {
+        let (to_light, intensity) = match *light {
+            KernelLight::Directional { towards, color } => (
+                [L::splat(towards.x), L::splat(towards.y), L::splat(towards.z)],
+                [L::splat(color.x), L::splat(color.y), L::splat(color.z)],
+            ),
+            KernelLight::Point { position, color, ref_dist2 } => {
+                let d = [
+                    L::sub(L::splat(position.x), L::load(&batch.pos[0], at)),
+                    L::sub(L::splat(position.y), L::load(&batch.pos[1], at)),
+                    L::sub(L::splat(position.z), L::load(&batch.pos[2], at)),
+                ];
+                let dist2 = L::max(dot::<L>(d, d), L::splat(1e-12));
+                let k = L::div(L::splat(1.0), L::sqrt(dist2));
+                let fall = L::div(L::splat(ref_dist2), dist2);
+                (
+                    [L::mul(d[0], k), L::mul(d[1], k), L::mul(d[2], k)],
+                    [L::mul(L::splat(color.x), fall), L::mul(L::splat(color.y), fall), L::mul(L::splat(color.z), fall)],
+                )
+            }
+        };
+        let ndl = dot::<L>(n, to_light);
+        let facing = L::gt(ndl, zero);
+        if L::bits(facing) == 0 {
+            continue;
+        }
+        let kd = L::mul(L::splat(ctx.kd), ndl);
+        let two = L::mul(L::splat(2.0), ndl);
+        let refl = [
+            L::sub(L::mul(n[0], two), to_light[0]),
+            L::sub(L::mul(n[1], two), to_light[1]),
+            L::sub(L::mul(n[2], two), to_light[2]),
+        ];
+        let vdr = dot::<L>(view, refl);
+        let shine = L::and(facing, L::gt(vdr, zero));
+        // `Shader::specular_power`: repeated squaring.
+        let (mut e, mut base, mut pw) = (ctx.power, vdr, L::splat(1.0));
+        while e > 0 {
+            if e & 1 == 1 {
+                pw = L::mul(pw, base);
+            }
+            base = L::mul(base, base);
+            e >>= 1;
+        }
+        let ks = L::mul(L::splat(ctx.ks), pw);
+        for c in 0..3 {
+            diffuse[c] = L::select(facing, L::add(diffuse[c], L::mul(intensity[c], kd)), diffuse[c]);
+            specular[c] = L::select(shine, L::add(specular[c], L::mul(intensity[c], ks)), specular[c]);
+        }
+    }
+    let ok = L::and(shaded, lit);
+    for c in 0..3 {
+        let d = L::select(shaded, diffuse[c], ambient);
+        L::store(L::select(lit, d, zero), &mut out.diffuse[c], at);
+        L::store(L::select(ok, specular[c], zero), &mut out.specular[c], at);
+        let col = match ctx.tint {
+            Some((semi, span)) => L::add(L::splat(semi[c]), L::mul(L::splat(span[c]), alpha)),
+            None => zero,
+        };
+        L::store(L::select(lit, col, zero), &mut out.color[c], at);
+    }
+}

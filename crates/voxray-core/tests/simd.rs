@@ -1,0 +1,170 @@
+//! The SIMD sample lanes against the scalar kernel: every path this CPU has gives the same image
+//! bytes and the same statistics as `Simd::Scalar`, for every method, both projections, point and
+//! directional lights, colour by opacity and per voxel, and volumes small enough that many samples
+//! fall in border cells (which the lanes hand back to the scalar code).
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use proptest::prelude::*;
+use voxray_core::accel::{Coding, Encoder};
+use voxray_core::camera::{Camera, Placement, Projection, orbit_direction};
+use voxray_core::raycast::{Frame, Kernel, Method, RenderSettings, Scene, Simd, render};
+use voxray_core::shade::{Light, Material};
+use voxray_core::transfer::{OpacityVolume, VoxelColor, classify};
+use voxray_core::{Scalars, Volume, phantom};
+
+/// The SIMD paths this CPU runs; the ones it lacks are named once on stderr.
+fn simd_paths() -> Vec<Simd> {
+    let paths: Vec<Simd> = [Simd::Avx2, Simd::Avx512].into_iter().filter(|s| s.available()).collect();
+    for s in [Simd::Avx2, Simd::Avx512] {
+        if !s.available() {
+            eprintln!("skipping the {} path: this CPU does not have it", s.name());
+        }
+    }
+    paths
+}
+
+fn lights(point: bool) -> Vec<Light> {
+    let mut l = vec![Light::Directional { towards: orbit_direction(60.0, 50.0).to_array(), color: [1.0, 0.9, 0.8] }];
+    if point {
+        l.push(Light::Point { position: [0.3, -0.8, 1.5], color: [0.5, 0.6, 0.7], reference_distance: 0.0 });
+    }
+    l
+}
+
+struct Case {
+    opacity: OpacityVolume,
+    coding: Coding,
+    point_light: bool,
+    shininess: f64,
+}
+
+impl Case {
+    fn render(&self, settings: RenderSettings, az: f64, el: f64, perspective: bool, size: (usize, usize)) -> Frame {
+        let d = self.opacity.dims();
+        let v = Volume::from_scalars(d, Scalars::U8(vec![0; d.iter().product()])).unwrap();
+        let material = Material { shininess: self.shininess, ..Material::default() };
+        let scene = Scene::new(
+            &self.opacity,
+            &v.geometry(),
+            &Placement::default(),
+            &lights(self.point_light),
+            &material,
+            settings,
+        )
+        .with_coding(&self.coding);
+        let p = if perspective {
+            Projection::Perspective { fov_y_deg: 35.0 }
+        } else {
+            Projection::Orthographic { height: 1.0 }
+        };
+        let cam = Camera::orbit(scene.center(), scene.radius(), az, el, 1.0, p);
+        render(&scene, &cam, size.0, size.1)
+    }
+
+    /// Renders with every path; each must equal the scalar frame exactly.
+    fn check(&self, base: RenderSettings, az: f64, el: f64, perspective: bool) -> Result<(), TestCaseError> {
+        let size = (23, 19);
+        let scalar = self.render(RenderSettings { simd: Simd::Scalar, ..base }, az, el, perspective, size);
+        for simd in simd_paths() {
+            let f = self.render(RenderSettings { simd, ..base }, az, el, perspective, size);
+            prop_assert!(f.image == scalar.image, "{} image differs from scalar", simd.name());
+            let strip = |mut s: voxray_core::raycast::Stats| {
+                s.time_ms = 0.0;
+                s
+            };
+            prop_assert_eq!(strip(f.stats), strip(scalar.stats), "{} statistics differ", simd.name());
+        }
+        Ok(())
+    }
+}
+
+fn random_case(dims: [usize; 3], cells: &[u16], per_voxel: bool, point_light: bool, shininess: f64) -> Case {
+    let n: usize = dims.iter().product();
+    let op: Vec<u16> = (0..n).map(|i| cells[i % cells.len()]).collect();
+    let color = if per_voxel {
+        VoxelColor::PerVoxel(
+            (0..n).map(|i| [(i * 37 % 256) as u8, (i * 91 % 256) as u8, (i * 13 % 256) as u8, 0]).collect(),
+        )
+    } else {
+        VoxelColor::ByOpacity { semi: [0.85, 0.55, 0.35], opaque: [1.0, 0.97, 0.9] }
+    };
+    let opacity = OpacityVolume::from_parts(dims, op, color);
+    let coding = Coding::build(&opacity, Encoder::Taylor, 0.015);
+    Case { opacity, coding, point_light, shininess }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    #[test]
+    fn every_simd_path_gives_the_scalar_bytes_on_random_volumes(
+        dims in (4usize..18, 4usize..18, 4usize..18),
+        cells in proptest::collection::vec(prop_oneof![3 => Just(0u16), 1 => 1u16..=65535], 1..120),
+        method in prop_oneof![Just(Method::Reference), Just(Method::Old), Just(Method::New)],
+        ert in prop_oneof![Just(1.0), 0.3f64..0.99],
+        step in prop_oneof![Just(0.5), 0.2f64..1.5],
+        per_voxel in any::<bool>(), point_light in any::<bool>(), perspective in any::<bool>(),
+        shininess in prop_oneof![Just(20.0f64), (0u32..64).prop_map(f64::from), 1.0f64..30.0],
+        az in 0.0f64..360.0, el in -80.0f64..80.0,
+    ) {
+        let case = random_case([dims.0, dims.1, dims.2], &cells, per_voxel, point_light, shininess);
+        let base = RenderSettings { method, early_termination: ert, step, ..RenderSettings::default() };
+        case.check(base, az, el, perspective)?;
+    }
+}
+
+/// A smooth, realistic volume: the classified Shepp–Logan phantom, every method, with and without
+/// early termination, for a few views.
+#[test]
+fn every_simd_path_gives_the_scalar_bytes_on_the_phantom() {
+    let v = phantom::shepp_logan(48);
+    let opacity = classify(&v, &phantom::default_transfer());
+    let coding = Coding::build(&opacity, Encoder::Taylor, 0.015);
+    let case = Case { opacity, coding, point_light: true, shininess: 20.0 };
+    for method in Method::ALL {
+        for ert in [0.95, 1.0] {
+            for (az, el) in [(30.0, 20.0), (200.0, -45.0)] {
+                let base = RenderSettings { method, early_termination: ert, ..RenderSettings::default() };
+                case.check(base, az, el, az > 100.0).unwrap();
+            }
+        }
+    }
+}
+
+/// The comparisons above are not vacuous: where the CPU has a path, the kernel takes it.
+#[test]
+fn the_kernel_takes_the_path_it_is_given() {
+    let case = random_case([8, 8, 8], &[0, 30000], false, false, 20.0);
+    let v = Volume::from_scalars([8, 8, 8], Scalars::U8(vec![0; 512])).unwrap();
+    for simd in [Simd::Scalar, Simd::Avx2, Simd::Avx512] {
+        let settings = RenderSettings { simd, method: Method::Old, ..RenderSettings::default() };
+        let scene = Scene::new(
+            &case.opacity,
+            &v.geometry(),
+            &Placement::default(),
+            &lights(false),
+            &Material::default(),
+            settings,
+        )
+        .with_coding(&case.coding);
+        let k = Kernel::new(&scene);
+        if simd.available() {
+            assert_eq!(k.simd(), simd);
+        } else {
+            assert_ne!(k.simd(), simd);
+        }
+    }
+    // Auto takes the widest available path; a fractional specular exponent has no lanes.
+    assert!(Simd::Auto.resolve() != Simd::Auto);
+    let frac = Material { shininess: 20.5, ..Material::default() };
+    let scene = Scene::new(
+        &case.opacity,
+        &v.geometry(),
+        &Placement::default(),
+        &lights(false),
+        &frac,
+        RenderSettings::default(),
+    );
+    assert_eq!(Kernel::new(&scene).simd(), Simd::Scalar);
+}
