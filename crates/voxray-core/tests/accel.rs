@@ -118,7 +118,11 @@ proptest! {
                     prop_assert!(end >= k + 2 && end <= k1, "coherent segment {}..{} must end inside the volume (last {})", k, end, k1);
                     expect = end;
                 }
-                Interval::Dense => expect = k + 1,
+                Interval::Dense { end } => {
+                    prop_assert!(end > *k && end <= k1 + 1, "dense run {}..{} must stay inside the volume (last {})", k, end, k1);
+                    prop_assert!(method == Method::Old || end == k + 1, "only method old takes dense runs");
+                    expect = end;
+                }
             }
         }
         prop_assert!(expect > k1, "intervals stop at {} before the last sample {}", expect, k1);

@@ -31,8 +31,13 @@ pub enum Interval {
         /// Index of the segment's far end sample.
         end: i64,
     },
-    /// One ordinary sample at `k`.
-    Dense,
+    /// Ordinary samples at `k .. end` (at least one). Method `old` takes a run of them per fetch
+    /// through a coherent voxel's coherence length: every one is sampled exactly, so the length
+    /// only saves fetches.
+    Dense {
+        /// First sample index after the run.
+        end: i64,
+    },
 }
 
 /// Which intervals a ray is cut into (SPEC §6).
@@ -72,8 +77,8 @@ pub struct Walker<'a> {
     codes: &'a [u8],
     max: Vec3,
     strides: [usize; 2],
-    /// Chessboard length in index space of one sample step along this ray.
-    step_linf: f32,
+    /// Samples per voxel of chessboard length along this ray (1 / the chessboard length of a step).
+    per_voxel: f32,
     coherent: bool,
 }
 
@@ -85,7 +90,7 @@ impl<'a> Walker<'a> {
             codes,
             max: Vec3::new((dims[0] - 1) as f32, (dims[1] - 1) as f32, (dims[2] - 1) as f32),
             strides: [dims[0], dims[0] * dims[1]],
-            step_linf: step_in_index.abs().max_element().max(f32::MIN_POSITIVE),
+            per_voxel: 1.0 / step_in_index.abs().max_element().max(1e-30),
             coherent,
         }
     }
@@ -98,18 +103,22 @@ impl<'a> Walker<'a> {
         let d = (code & MAX_DISTANCE) as f32;
         if code & NON_EMPTY == 0 {
             if d >= 1.0 {
-                // Samples k + j with j·step ≤ d − 1 read only empty voxels.
-                let skip = ((d - 1.0 - ROUNDING_MARGIN).max(0.0) / self.step_linf) as i64 + 1;
+                // Samples k + j with j·step ≤ d − 1 read only empty voxels. (The margin also
+                // covers the rounding of multiplying by the reciprocal step.)
+                let skip = ((d - 1.0 - ROUNDING_MARGIN).max(0.0) * self.per_voxel) as i64 + 1;
                 return Interval::Empty { end: k + skip };
             }
-        } else if self.coherent && d >= 1.0 {
+        } else if d >= 1.0 {
+            let n = ((d * self.per_voxel) as i64).min(last - k);
+            if !self.coherent {
+                return Interval::Dense { end: k + n.max(1) };
+            }
             // Fig. 4.27 counts coherence in samples and takes a segment from 2 on: here, a segment
             // whenever the coherent length holds at least two sub-samples.
-            let n = ((d / self.step_linf) as i64).min(last - k);
             if n >= 2 {
                 return Interval::Coherent { end: k + n };
             }
         }
-        Interval::Dense
+        Interval::Dense { end: k + 1 }
     }
 }

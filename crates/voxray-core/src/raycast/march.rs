@@ -385,7 +385,8 @@ impl<'a> Kernel<'a> {
         };
 
         let mut acc = Accumulator { color: Vec3::ZERO, transparency: 1.0 };
-        let mut events = [Event::Dense(Slot::Carried); LANES];
+        // Every event but a reused or carried start takes a lane of its own: 2·LANES is ample.
+        let mut events = [Event::Dense(Slot::Carried); 2 * LANES];
         // The far end of the last coherent segment, reused as the next one's start (`sampleBuffered`).
         let mut carried: Option<(i64, Sample)> = None;
         let mut k = k0;
@@ -402,7 +403,7 @@ impl<'a> Kernel<'a> {
                         stats.fetches += 1;
                         w.at(p, k, k1)
                     }
-                    None => Interval::Dense,
+                    None => Interval::Dense { end: k1 + 1 },
                 };
                 let start = |batch: &mut Batch| match last_end {
                     Some((bk, Slot::Fresh(i) | Slot::Reused(i))) if bk == k => Slot::Reused(i),
@@ -414,11 +415,18 @@ impl<'a> Kernel<'a> {
                         last_end = None;
                         k = end;
                     }
-                    Interval::Dense => {
+                    Interval::Dense { end } => {
                         events[n_events] = Event::Dense(start(batch));
                         n_events += 1;
+                        // The rest of the run, as far as the batch holds (the walk refetches after).
+                        let stop = end.min(k + 1 + (LANES - batch.n) as i64);
+                        for j in k + 1..stop {
+                            let (p, pos) = at(j);
+                            events[n_events] = Event::Dense(Slot::Fresh(batch.push(p, pos)));
+                            n_events += 1;
+                        }
                         last_end = None;
-                        k += 1;
+                        k = stop;
                     }
                     Interval::Coherent { end } => {
                         let s0 = start(batch);
@@ -509,7 +517,7 @@ impl<'a> Kernel<'a> {
             out.push((k, iv));
             k = match iv {
                 Interval::Empty { end } | Interval::Coherent { end } => end,
-                Interval::Dense => k + 1,
+                Interval::Dense { end } => end,
             };
         }
         out
