@@ -70,15 +70,26 @@ impl Method {
 }
 
 /// Margin (in voxels) kept below the exact leap bound for the rounding of sample positions.
-const ROUNDING_MARGIN: f32 = 1e-3;
+const ROUNDING_MARGIN: f64 = 1e-3;
+
+/// Fraction bits of the walker's fixed-point samples-per-voxel.
+const FIXED: u32 = 16;
+
+/// `x` in the walker's fixed point, rounded down; steps below 2⁻²⁴ voxel count as that.
+fn fixed(x: f64) -> i64 {
+    (x.min((1u64 << 24) as f64) * (1u64 << FIXED) as f64).floor() as i64
+}
 
 /// Cuts one ray into intervals from the coding array.
 pub struct Walker<'a> {
     codes: &'a [u8],
     max: Vec3,
     strides: [usize; 2],
-    /// Samples per voxel of chessboard length along this ray (1 / the chessboard length of a step).
-    per_voxel: f32,
+    /// Samples per voxel of chessboard length along this ray (1 / the chessboard length of a step),
+    /// in fixed point rounded down, so that every count taken from it is at most the exact one.
+    per_voxel: i64,
+    /// The rounding margin in the same units, rounded up.
+    margin: i64,
     coherent: bool,
 }
 
@@ -90,7 +101,8 @@ impl<'a> Walker<'a> {
             codes,
             max: Vec3::new((dims[0] - 1) as f32, (dims[1] - 1) as f32, (dims[2] - 1) as f32),
             strides: [dims[0], dims[0] * dims[1]],
-            per_voxel: 1.0 / step_in_index.abs().max_element().max(1e-30),
+            per_voxel: fixed(1.0 / step_in_index.abs().max_element() as f64),
+            margin: fixed(ROUNDING_MARGIN / step_in_index.abs().max_element() as f64) + 1,
             coherent,
         }
     }
@@ -100,16 +112,16 @@ impl<'a> Walker<'a> {
     #[inline]
     pub fn at(&self, p: Vec3, k: i64, last: i64) -> Interval {
         let code = self.codes[base_voxel(p, self.max, self.strides)];
-        let d = (code & MAX_DISTANCE) as f32;
+        let d = (code & MAX_DISTANCE) as i64;
         if code & NON_EMPTY == 0 {
-            if d >= 1.0 {
-                // Samples k + j with j·step ≤ d − 1 read only empty voxels. (The margin also
-                // covers the rounding of multiplying by the reciprocal step.)
-                let skip = ((d - 1.0 - ROUNDING_MARGIN).max(0.0) * self.per_voxel) as i64 + 1;
-                return Interval::Empty { end: k + skip };
+            if d >= 1 {
+                // Samples k + j with j·step ≤ d − 1 − margin read only empty voxels (the integer
+                // arithmetic only ever rounds j down).
+                let j = (((d - 1) * self.per_voxel - self.margin) >> FIXED).max(0);
+                return Interval::Empty { end: k + j + 1 };
             }
-        } else if d >= 1.0 {
-            let n = ((d * self.per_voxel) as i64).min(last - k);
+        } else if d >= 1 {
+            let n = ((d * self.per_voxel) >> FIXED).min(last - k);
             if !self.coherent {
                 return Interval::Dense { end: k + n.max(1) };
             }
