@@ -91,7 +91,97 @@ enum Event {
     Segment { s0: Slot, s1: usize, n: i64 },
 }
 
-/// Per-thread scratch of [`Kernel::cast`]: the batch of positions and what the lanes made of them.
+/// Rays walked side by side by [`Kernel::cast_group`].
+pub(crate) const GROUP: usize = 4;
+
+/// One ray in flight: its geometry, walk position, accumulated colour and the batch it planned.
+struct RayWalk<'a> {
+    walker: Option<Walker<'a>>,
+    o_idx: Vec3,
+    d_idx: Vec3,
+    o_scene: Vec3,
+    d_scene: Vec3,
+    step: f32,
+    /// Next sample index to walk from, and the last one inside the volume.
+    k: i64,
+    k1: i64,
+    acc: Accumulator,
+    /// The far end of the last coherent segment, reused as the next one's start (`sampleBuffered`).
+    carried: Option<(i64, Sample)>,
+    /// The end of the interval planned last, where the next one may start without a new sample.
+    last_end: Option<(i64, Slot)>,
+    /// Every event but a reused or carried start takes a lane of its own: 2·LANES is ample.
+    events: [Event; 2 * LANES],
+    n_events: usize,
+}
+
+impl RayWalk<'_> {
+    /// Sample `k`'s position in index space and in the scene.
+    #[inline]
+    fn at(&self, k: i64) -> (Vec3, Vec3) {
+        let t = k as f32 * self.step;
+        (self.o_idx + self.d_idx * t, self.o_scene + self.d_scene * t)
+    }
+
+    fn start_batch(&mut self, batch: &mut Batch) {
+        batch.n = 0;
+        self.n_events = 0;
+        self.last_end = self.carried.as_ref().map(|&(bk, _)| (bk, Slot::Carried));
+    }
+
+    /// Walks one interval into the batch; returns whether there is room and ray left for another.
+    #[inline]
+    fn plan_step(&mut self, batch: &mut Batch, stats: &mut Stats) -> bool {
+        let k = self.k;
+        if k > self.k1 || batch.n + 2 > LANES {
+            return false;
+        }
+        let (p, pos) = self.at(k);
+        let interval = match &self.walker {
+            Some(w) => {
+                stats.fetches += 1;
+                w.at(p, k, self.k1)
+            }
+            None => Interval::Dense { end: self.k1 + 1 },
+        };
+        let start = |batch: &mut Batch, last_end: Option<(i64, Slot)>| match last_end {
+            Some((bk, Slot::Fresh(i) | Slot::Reused(i))) if bk == k => Slot::Reused(i),
+            Some((bk, Slot::Carried)) if bk == k => Slot::Carried,
+            _ => Slot::Fresh(batch.push(p, pos)),
+        };
+        match interval {
+            Interval::Empty { end } => {
+                self.last_end = None;
+                self.k = end;
+            }
+            Interval::Dense { end } => {
+                self.events[self.n_events] = Event::Dense(start(batch, self.last_end));
+                self.n_events += 1;
+                // The rest of the run, as far as the batch holds (the walk refetches after).
+                let stop = end.min(k + 1 + (LANES - batch.n) as i64);
+                for j in k + 1..stop {
+                    let (p, pos) = self.at(j);
+                    self.events[self.n_events] = Event::Dense(Slot::Fresh(batch.push(p, pos)));
+                    self.n_events += 1;
+                }
+                self.last_end = None;
+                self.k = stop;
+            }
+            Interval::Coherent { end } => {
+                let s0 = start(batch, self.last_end);
+                let (p1, pos1) = self.at(end);
+                let s1 = batch.push(p1, pos1);
+                self.events[self.n_events] = Event::Segment { s0, s1, n: end - k };
+                self.n_events += 1;
+                self.last_end = Some((end, Slot::Fresh(s1)));
+                self.k = end;
+            }
+        }
+        self.k <= self.k1 && batch.n + 2 <= LANES
+    }
+}
+
+/// Per-thread scratch of [`Kernel::cast_group`]: the batch of positions and what the lanes made of them.
 #[derive(Default)]
 pub(crate) struct Scratch {
     batch: Batch,
@@ -352,133 +442,140 @@ impl<'a> Kernel<'a> {
         }
     }
 
-    /// Casts one ray; returns RGB with the background composited and the accumulated opacity.
-    ///
-    /// The walk runs ahead of compositing: it cuts the ray into intervals until a batch of
-    /// [`LANES`] sample positions is full, the batch is evaluated at once, and its samples are then
-    /// composited in ray order. The walk does not depend on compositing, so the samples composited
-    /// are exactly those the one-at-a-time loop would take; after early termination, the rest of
-    /// the last batch is discarded. Statistics count composited samples only.
-    pub(crate) fn cast(&self, ray: &Ray, stats: &mut Stats, scratch: &mut Scratch) -> [f32; 4] {
+    /// Starts a ray: `None` if it misses the volume.
+    fn begin(&self, ray: &Ray, stats: &mut Stats) -> Option<RayWalk<'a>> {
         stats.rays += 1;
         let (m, b) = self.index_from_scene;
         let origin = m * ray.origin + b;
         let dir = m * ray.dir;
-        let Some((k0, k1)) = self.sample_range(origin, dir, ray) else {
-            let bg = self.background;
-            return [bg.x, bg.y, bg.z, 0.0];
-        };
+        let (k0, k1) = self.sample_range(origin, dir, ray)?;
         stats.rays_hit += 1;
-        let o_idx = origin.as_vec3();
         let d_idx = dir.as_vec3();
-        let o_scene = ray.origin.as_vec3();
-        let d_scene = ray.dir.as_vec3();
-        let view = -d_scene;
         let step = self.step as f32;
-        let at = |k: i64| {
-            let t = k as f32 * step;
-            (o_idx + d_idx * t, o_scene + d_scene * t)
-        };
         let walker = match (self.method, self.codes) {
             (Method::Reference, _) | (_, None) => None,
             (m, Some(codes)) => Some(Walker::new(codes, self.dims, d_idx * step, m == Method::New)),
         };
+        Some(RayWalk {
+            walker,
+            o_idx: origin.as_vec3(),
+            d_idx,
+            o_scene: ray.origin.as_vec3(),
+            d_scene: ray.dir.as_vec3(),
+            step,
+            k: k0,
+            k1,
+            acc: Accumulator { color: Vec3::ZERO, transparency: 1.0 },
+            carried: None,
+            last_end: None,
+            events: [Event::Dense(Slot::Carried); 2 * LANES],
+            n_events: 0,
+        })
+    }
 
-        let mut acc = Accumulator { color: Vec3::ZERO, transparency: 1.0 };
-        // Every event but a reused or carried start takes a lane of its own: 2·LANES is ample.
-        let mut events = [Event::Dense(Slot::Carried); 2 * LANES];
-        // The far end of the last coherent segment, reused as the next one's start (`sampleBuffered`).
-        let mut carried: Option<(i64, Sample)> = None;
-        let mut k = k0;
-        'ray: while k <= k1 {
-            // Walk until the batch is full (an interval adds at most two positions).
-            let batch = &mut scratch.batch;
-            batch.n = 0;
-            let mut n_events = 0;
-            let mut last_end: Option<(i64, Slot)> = carried.as_ref().map(|&(bk, _)| (bk, Slot::Carried));
-            while k <= k1 && batch.n + 2 <= LANES {
-                let (p, pos) = at(k);
-                let interval = match &walker {
-                    Some(w) => {
-                        stats.fetches += 1;
-                        w.at(p, k, k1)
-                    }
-                    None => Interval::Dense { end: k1 + 1 },
-                };
-                let start = |batch: &mut Batch| match last_end {
-                    Some((bk, Slot::Fresh(i) | Slot::Reused(i))) if bk == k => Slot::Reused(i),
-                    Some((bk, Slot::Carried)) if bk == k => Slot::Carried,
-                    _ => Slot::Fresh(batch.push(p, pos)),
-                };
-                match interval {
-                    Interval::Empty { end } => {
-                        last_end = None;
-                        k = end;
-                    }
-                    Interval::Dense { end } => {
-                        events[n_events] = Event::Dense(start(batch));
-                        n_events += 1;
-                        // The rest of the run, as far as the batch holds (the walk refetches after).
-                        let stop = end.min(k + 1 + (LANES - batch.n) as i64);
-                        for j in k + 1..stop {
-                            let (p, pos) = at(j);
-                            events[n_events] = Event::Dense(Slot::Fresh(batch.push(p, pos)));
-                            n_events += 1;
-                        }
-                        last_end = None;
-                        k = stop;
-                    }
-                    Interval::Coherent { end } => {
-                        let s0 = start(batch);
-                        let (p1, pos1) = at(end);
-                        let s1 = batch.push(p1, pos1);
-                        events[n_events] = Event::Segment { s0, s1, n: end - k };
-                        n_events += 1;
-                        last_end = Some((end, Slot::Fresh(s1)));
-                        k = end;
-                    }
-                }
+    /// Composites the batch `walk` planned, from `out`; returns whether the ray is finished
+    /// (terminated early or past its last sample).
+    fn composite_batch(&self, walk: &mut RayWalk, out: &Evaluated, stats: &mut Stats) -> bool {
+        let carried = walk.carried;
+        let mut take = |slot: Slot| match slot {
+            Slot::Fresh(i) => {
+                let s = Sample::get(out, i);
+                stats.samples += 1;
+                stats.shaded += (s.alpha > 0.0) as u64;
+                s
             }
-            if n_events == 0 {
-                break;
-            }
-            self.evaluate(scratch, view);
-            let out = &scratch.out;
-            let mut take = |slot: Slot| match slot {
-                Slot::Fresh(i) => {
-                    let s = Sample::get(out, i);
-                    stats.samples += 1;
-                    stats.shaded += (s.alpha > 0.0) as u64;
-                    s
+            Slot::Reused(i) => Sample::get(out, i),
+            Slot::Carried => carried.map(|(_, s)| s).unwrap_or_default(),
+        };
+        for &event in &walk.events[..walk.n_events] {
+            let done = match event {
+                Event::Dense(slot) => {
+                    let s = take(slot);
+                    s.alpha > 0.0 && self.composite(&mut walk.acc, s.alpha, &s.shading, s.color)
                 }
-                Slot::Reused(i) => Sample::get(out, i),
-                Slot::Carried => carried.map(|(_, s)| s).unwrap_or_default(),
+                Event::Segment { s0, s1, n } => {
+                    let (a, b) = (take(s0), take(Slot::Fresh(s1)));
+                    stats.segments += 1;
+                    self.composite_segment(&mut walk.acc, &a, &b, n)
+                }
             };
-            for &event in &events[..n_events] {
-                let done = match event {
-                    Event::Dense(slot) => {
-                        let s = take(slot);
-                        s.alpha > 0.0 && self.composite(&mut acc, s.alpha, &s.shading, s.color)
-                    }
-                    Event::Segment { s0, s1, n } => {
-                        let (a, b) = (take(s0), take(Slot::Fresh(s1)));
-                        stats.segments += 1;
-                        self.composite_segment(&mut acc, &a, &b, n)
-                    }
-                };
-                if done {
-                    stats.terminated += 1;
-                    break 'ray;
-                }
+            if done {
+                stats.terminated += 1;
+                return true;
             }
-            carried = match last_end {
-                Some((bk, Slot::Fresh(i) | Slot::Reused(i))) => Some((bk, Sample::get(out, i))),
-                Some((_, Slot::Carried)) => carried,
-                None => None,
-            };
         }
+        walk.carried = match walk.last_end {
+            Some((bk, Slot::Fresh(i) | Slot::Reused(i))) => Some((bk, Sample::get(out, i))),
+            Some((_, Slot::Carried)) => walk.carried,
+            None => None,
+        };
+        walk.k > walk.k1
+    }
+
+    /// The pixel of a finished ray: RGB over the background, and the accumulated opacity.
+    fn pixel(&self, acc: &Accumulator) -> [f32; 4] {
         let c = acc.color + self.background * acc.transparency;
         [c.x, c.y, c.z, 1.0 - acc.transparency]
+    }
+
+    /// Casts up to [`GROUP`] rays side by side; writes each one's RGB (background composited) and
+    /// accumulated opacity to `pixels`.
+    ///
+    /// Per ray, the walk runs ahead of compositing: it cuts the ray into intervals until a batch of
+    /// [`LANES`] sample positions is full, the batch is evaluated at once, and its samples are then
+    /// composited in ray order. The walk does not depend on compositing, so the samples composited
+    /// are exactly those the one-at-a-time loop would take; after early termination, the rest of
+    /// the last batch is discarded. Statistics count composited samples only (fetches count the
+    /// walk). The rays of a group are walked in lockstep, one interval each in turn, so that their
+    /// independent chains of fetches overlap in the processor; each ray's result is its own.
+    pub(crate) fn cast_group(
+        &self,
+        rays: &[Ray],
+        stats: &mut Stats,
+        scratch: &mut [Scratch; GROUP],
+        pixels: &mut [[f32; 4]],
+    ) {
+        debug_assert!(rays.len() <= GROUP && pixels.len() == rays.len());
+        let bg = [self.background.x, self.background.y, self.background.z, 0.0];
+        let mut walks: [Option<RayWalk<'a>>; GROUP] = Default::default();
+        for (g, ray) in rays.iter().enumerate() {
+            walks[g] = self.begin(ray, stats);
+            if walks[g].is_none() {
+                pixels[g] = bg;
+            }
+        }
+        loop {
+            let mut planning = [false; GROUP];
+            for g in 0..GROUP {
+                if let Some(w) = &mut walks[g] {
+                    w.start_batch(&mut scratch[g].batch);
+                    planning[g] = true;
+                }
+            }
+            if !planning.contains(&true) {
+                break;
+            }
+            while planning.contains(&true) {
+                for g in 0..GROUP {
+                    if planning[g]
+                        && let Some(w) = &mut walks[g]
+                    {
+                        planning[g] = w.plan_step(&mut scratch[g].batch, stats);
+                    }
+                }
+            }
+            for g in 0..GROUP {
+                let Some(w) = &mut walks[g] else { continue };
+                let finished = w.n_events == 0 || {
+                    self.evaluate(&mut scratch[g], -w.d_scene);
+                    self.composite_batch(w, &scratch[g].out, stats)
+                };
+                if finished {
+                    pixels[g] = self.pixel(&w.acc);
+                    walks[g] = None;
+                }
+            }
+        }
     }
 
     /// The bare resampling work of one ray: every sample's opacity and, where it is non-zero, its

@@ -282,12 +282,16 @@ pub fn render_with_progress(
             let (x0, y0) = ((t % tiles_x) * TILE, (t / tiles_x) * TILE);
             let (x1, y1) = ((x0 + TILE).min(width), (y0 + TILE).min(height));
             let mut stats = Stats::default();
-            let mut scratch = march::Scratch::default();
-            let mut px = Vec::with_capacity((x1 - x0) * (y1 - y0));
-            for y in y0..y1 {
-                for x in x0..x1 {
-                    px.push(kernel.cast(&camera.ray(x, y, width, height), &mut stats, &mut scratch));
+            let mut scratch: [march::Scratch; march::GROUP] = Default::default();
+            let mut px = vec![[0.0f32; 4]; (x1 - x0) * (y1 - y0)];
+            let mut rays = Vec::with_capacity(march::GROUP);
+            for (i, chunk) in px.chunks_mut(march::GROUP).enumerate() {
+                rays.clear();
+                for j in 0..chunk.len() {
+                    let q = i * march::GROUP + j;
+                    rays.push(camera.ray(x0 + q % (x1 - x0), y0 + q / (x1 - x0), width, height));
                 }
+                kernel.cast_group(&rays, &mut stats, &mut scratch, chunk);
             }
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
             (px, stats)
