@@ -159,7 +159,7 @@ fn smooth_volume(n: usize) -> OpacityVolume {
 }
 
 fn coherence(c: &Coding) -> Vec<Option<u8>> {
-    c.codes().iter().map(|&k| (k & NON_EMPTY != 0).then_some(k & MAX_DISTANCE)).collect()
+    c.linear_codes().iter().map(|&k| (k & NON_EMPTY != 0).then_some(k & MAX_DISTANCE)).collect()
 }
 
 /// Trilinear opacity of a voxel field at an index-space point (clamped).

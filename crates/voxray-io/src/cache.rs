@@ -84,7 +84,8 @@ pub fn path_in(dir: &Path, key: &Key) -> PathBuf {
 
 /// Writes `coding` under `key` to `path`, atomically.
 pub fn save(path: &Path, key: &Key, coding: &Coding) -> std::io::Result<()> {
-    let mut b = Vec::with_capacity(HEADER + coding.codes().len() + 32);
+    let codes = coding.linear_codes();
+    let mut b = Vec::with_capacity(HEADER + codes.len() + 32);
     b.extend_from_slice(MAGIC);
     b.extend_from_slice(&VERSION.to_le_bytes());
     b.extend_from_slice(&key.0);
@@ -98,8 +99,8 @@ pub fn save(path: &Path, key: &Key, coding: &Coding) -> std::io::Result<()> {
     b.extend_from_slice(&s.edc_ms.to_le_bytes());
     b.extend_from_slice(&s.non_empty.to_le_bytes());
     b.extend_from_slice(&s.avg_coherence.to_le_bytes());
-    b.extend_from_slice(&(coding.codes().len() as u64).to_le_bytes());
-    b.extend_from_slice(coding.codes());
+    b.extend_from_slice(&(codes.len() as u64).to_le_bytes());
+    b.extend_from_slice(&codes);
     let sum = blake3::hash(&b);
     b.extend_from_slice(sum.as_bytes());
     if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {

@@ -14,8 +14,7 @@
 
 use glam::Vec3;
 
-use super::{MAX_DISTANCE, NON_EMPTY};
-use crate::raycast::sample::base_voxel;
+use super::{Bricks, MAX_DISTANCE, NON_EMPTY};
 
 /// One piece of a ray, starting at the current sample index `k`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -83,8 +82,8 @@ fn fixed(x: f64) -> i64 {
 /// Cuts one ray into intervals from the coding array.
 pub struct Walker<'a> {
     codes: &'a [u8],
+    bricks: Bricks,
     max: Vec3,
-    strides: [usize; 2],
     /// Samples per voxel of chessboard length along this ray (1 / the chessboard length of a step),
     /// in fixed point rounded down, so that every count taken from it is at most the exact one.
     per_voxel: i64,
@@ -96,11 +95,12 @@ pub struct Walker<'a> {
 impl<'a> Walker<'a> {
     /// A walker for a ray whose index-space displacement per sample is `step_in_index`. `coherent`
     /// turns on `Coherent` intervals (method `new`).
-    pub fn new(codes: &'a [u8], dims: [usize; 3], step_in_index: Vec3, coherent: bool) -> Walker<'a> {
+    /// `codes` is the coding array in `bricks` layout ([`super::Coding::bricked`]).
+    pub fn new(codes: &'a [u8], bricks: Bricks, dims: [usize; 3], step_in_index: Vec3, coherent: bool) -> Walker<'a> {
         Walker {
             codes,
+            bricks,
             max: Vec3::new((dims[0] - 1) as f32, (dims[1] - 1) as f32, (dims[2] - 1) as f32),
-            strides: [dims[0], dims[0] * dims[1]],
             per_voxel: fixed(1.0 / step_in_index.abs().max_element() as f64),
             margin: fixed(ROUNDING_MARGIN / step_in_index.abs().max_element() as f64) + 1,
             coherent,
@@ -111,7 +111,9 @@ impl<'a> Walker<'a> {
     /// sample index inside the volume.
     #[inline]
     pub fn at(&self, p: Vec3, k: i64, last: i64) -> Interval {
-        let code = self.codes[base_voxel(p, self.max, self.strides)];
+        // The base voxel of the sample's cell, as the sampler takes it.
+        let p = p.clamp(Vec3::ZERO, self.max);
+        let code = self.codes[self.bricks.index(p.x as usize, p.y as usize, p.z as usize)];
         let d = (code & MAX_DISTANCE) as i64;
         if code & NON_EMPTY == 0 {
             if d >= 1 {

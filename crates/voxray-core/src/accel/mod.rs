@@ -78,11 +78,71 @@ impl EncodeStats {
     }
 }
 
-/// The coding array: one byte per voxel, sharing the voxels' addressing.
+/// Addressing of the walker's copy of the codes: bricks of 4³ codes, one 64-byte cache line each,
+/// x fastest inside a brick and bricks x fastest. A ray's successive fetches then touch a new cache
+/// line every 4 voxels along any axis, not at every step in y or z.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Bricks {
+    row: usize,
+    slice: usize,
+    len: usize,
+}
+
+impl Bricks {
+    /// The layout for a volume of `dims` voxels.
+    pub fn new(dims: [usize; 3]) -> Bricks {
+        let b = dims.map(|d| d.div_ceil(4));
+        Bricks { row: b[0] * 64, slice: b[0] * b[1] * 64, len: b[0] * b[1] * b[2] * 64 }
+    }
+    /// Offset of voxel `(x, y, z)`.
+    #[inline(always)]
+    pub fn index(&self, x: usize, y: usize, z: usize) -> usize {
+        (x >> 2) * 64 + (y >> 2) * self.row + (z >> 2) * self.slice + ((z & 3) << 4 | (y & 3) << 2 | (x & 3))
+    }
+    /// Bytes of a bricked array (the padding of partial bricks included).
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    /// Whether the array is empty.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    /// `codes` (x fastest) in this layout; padding holds 0. One slab of bricks per task.
+    fn brick(&self, codes: &[u8], dims: [usize; 3]) -> Vec<u8> {
+        let mut out = vec![0u8; self.len];
+        out.par_chunks_mut(self.slice.max(1)).enumerate().for_each(|(zb, slab)| {
+            for z in zb * 4..(zb * 4 + 4).min(dims[2]) {
+                for y in 0..dims[1] {
+                    let row = &codes[(z * dims[1] + y) * dims[0]..][..dims[0]];
+                    for (x, &c) in row.iter().enumerate() {
+                        slab[self.index(x, y, z) - zb * self.slice] = c;
+                    }
+                }
+            }
+        });
+        out
+    }
+
+    /// The inverse of [`Bricks::brick`]: codes x fastest.
+    fn unbrick(&self, bricked: &[u8], dims: [usize; 3]) -> Vec<u8> {
+        let mut out = vec![0u8; dims.iter().product()];
+        out.par_chunks_mut((dims[0] * dims[1]).max(1)).enumerate().for_each(|(z, plane)| {
+            for y in 0..dims[1] {
+                for x in 0..dims[0] {
+                    plane[y * dims[0] + x] = bricked[self.index(x, y, z)];
+                }
+            }
+        });
+        out
+    }
+}
+
+/// The coding array: one byte per voxel, stored in [`Bricks`] for the ray walk.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Coding {
     dims: [usize; 3],
-    codes: Vec<u8>,
+    bricks: Bricks,
+    bricked: Vec<u8>,
     encoder: Encoder,
     bound: f64,
     stats: EncodeStats,
@@ -134,7 +194,13 @@ impl Coding {
             non_empty,
             avg_coherence: if non_empty > 0 { sum as f64 / non_empty as f64 } else { 0.0 },
         };
-        Coding { dims, codes, encoder, bound, stats }
+        Coding::assemble(dims, codes, encoder, bound, stats)
+    }
+
+    fn assemble(dims: [usize; 3], codes: Vec<u8>, encoder: Encoder, bound: f64, stats: EncodeStats) -> Coding {
+        let bricks = Bricks::new(dims);
+        let bricked = bricks.brick(&codes, dims);
+        Coding { dims, bricks, bricked, encoder, bound, stats }
     }
 
     /// Reassembles a coding array from stored parts (the encoding cache), checking sizes.
@@ -145,16 +211,24 @@ impl Coding {
         bound: f64,
         stats: EncodeStats,
     ) -> Option<Coding> {
-        (dims.iter().product::<usize>() == codes.len()).then_some(Coding { dims, codes, encoder, bound, stats })
+        (dims.iter().product::<usize>() == codes.len()).then(|| Coding::assemble(dims, codes, encoder, bound, stats))
     }
 
     /// Dimensions.
     pub fn dims(&self) -> [usize; 3] {
         self.dims
     }
-    /// The codes, x fastest.
-    pub fn codes(&self) -> &[u8] {
-        &self.codes
+    /// The codes, x fastest (a copy out of the bricks).
+    pub fn linear_codes(&self) -> Vec<u8> {
+        self.bricks.unbrick(&self.bricked, self.dims)
+    }
+    /// The code of voxel `(x, y, z)`.
+    pub fn code(&self, x: usize, y: usize, z: usize) -> u8 {
+        self.bricked[self.bricks.index(x, y, z)]
+    }
+    /// The codes in [`Bricks`] layout, and the layout.
+    pub fn bricked(&self) -> (&[u8], Bricks) {
+        (&self.bricked, self.bricks)
     }
     /// The encoder that made the coherence distances.
     pub fn encoder(&self) -> Encoder {
@@ -184,12 +258,32 @@ mod tests {
         let v = OpacityVolume::from_parts(dims, op, VoxelColor::ByOpacity { semi: [1.0; 3], opaque: [1.0; 3] });
         let c = Coding::build(&v, Encoder::Taylor, 0.015);
         // Its only neighbours are empty: no coherence.
-        assert!(c.codes()[4 + 9 * 4 + 81 * 4] & MAX_DISTANCE <= 1);
+        assert!(c.code(4, 4, 4) & MAX_DISTANCE <= 1);
         // Codes are cell distances: the cell at (0,0,0) reaches (1,1,1), 3 from the centre.
-        assert_eq!(c.codes()[0], 3);
+        assert_eq!(c.code(0, 0, 0), 3);
         // The cell at (3,4,4) has the centre as a corner; the one at (5,4,4) is 1 away.
-        assert_eq!(c.codes()[3 + 9 * 4 + 81 * 4], 0);
-        assert_eq!(c.codes()[5 + 9 * 4 + 81 * 4], 1);
+        assert_eq!(c.code(3, 4, 4), 0);
+        assert_eq!(c.code(5, 4, 4), 1);
         assert_eq!(c.stats().non_empty, 1);
+    }
+
+    #[test]
+    fn bricks_hold_every_code_once_and_give_them_back() {
+        for dims in [[1, 1, 1], [5, 3, 9], [8, 4, 4], [13, 7, 2]] {
+            let n: usize = dims.iter().product();
+            let codes: Vec<u8> = (0..n).map(|i| (i * 31 % 251) as u8).collect();
+            let b = Bricks::new(dims);
+            let mut seen = vec![false; b.len()];
+            for z in 0..dims[2] {
+                for y in 0..dims[1] {
+                    for x in 0..dims[0] {
+                        let i = b.index(x, y, z);
+                        assert!(!seen[i], "{dims:?}: two voxels share offset {i}");
+                        seen[i] = true;
+                    }
+                }
+            }
+            assert_eq!(b.unbrick(&b.brick(&codes, dims), dims), codes, "{dims:?}");
+        }
     }
 }

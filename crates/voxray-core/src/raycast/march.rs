@@ -13,6 +13,7 @@ use glam::Vec3;
 use super::lanes::{self, Batch, Evaluated, LANES, LaneContext, Simd};
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
+use crate::accel::Bricks;
 use crate::accel::intervals::{Interval, Method, Walker};
 use crate::camera::Ray;
 use crate::shade::{Shader, Shading};
@@ -199,7 +200,7 @@ struct Accumulator {
 pub struct Kernel<'a> {
     sampler: Sampler<'a>,
     shader: &'a Shader,
-    codes: Option<&'a [u8]>,
+    codes: Option<(&'a [u8], Bricks)>,
     dims: [usize; 3],
     method: Method,
     segments: SegmentMode,
@@ -222,7 +223,7 @@ impl<'a> Kernel<'a> {
     pub fn new(scene: &'a Scene<'a>) -> Kernel<'a> {
         let d = scene.opacity.dims();
         let s = &scene.settings;
-        let codes = scene.coding.map(|c| c.codes());
+        let codes = scene.coding.map(|c| c.bricked());
         assert!(
             codes.is_some() || s.method == Method::Reference,
             "method {} needs a coding array: Scene::with_coding",
@@ -454,7 +455,7 @@ impl<'a> Kernel<'a> {
         let step = self.step as f32;
         let walker = match (self.method, self.codes) {
             (Method::Reference, _) | (_, None) => None,
-            (m, Some(codes)) => Some(Walker::new(codes, self.dims, d_idx * step, m == Method::New)),
+            (m, Some((codes, bricks))) => Some(Walker::new(codes, bricks, self.dims, d_idx * step, m == Method::New)),
         };
         Some(RayWalk {
             walker,
@@ -602,11 +603,11 @@ impl<'a> Kernel<'a> {
     pub fn intervals(&self, ray: &Ray) -> Vec<(i64, Interval)> {
         let (m, b) = self.index_from_scene;
         let (origin, dir) = (m * ray.origin + b, m * ray.dir);
-        let (Some((k0, k1)), Some(codes)) = (self.sample_range(origin, dir, ray), self.codes) else {
+        let (Some((k0, k1)), Some((codes, bricks))) = (self.sample_range(origin, dir, ray), self.codes) else {
             return Vec::new();
         };
         let (o, d, step) = (origin.as_vec3(), dir.as_vec3(), self.step as f32);
-        let w = Walker::new(codes, self.dims, d * step, self.method == Method::New);
+        let w = Walker::new(codes, bricks, self.dims, d * step, self.method == Method::New);
         let mut out = Vec::new();
         let mut k = k0;
         while k <= k1 {

@@ -19,15 +19,6 @@ pub enum Interpolation {
     Nearest,
 }
 
-/// Linear index of the voxel at the base corner of the cell holding `p` (clamped into
-/// `[0, max]`). The sampler and the interval walker both address voxels through this function, so
-/// they always agree on which cell a sample reads.
-#[inline(always)]
-pub(crate) fn base_voxel(p: Vec3, max: Vec3, strides: [usize; 2]) -> usize {
-    let p = p.clamp(Vec3::ZERO, max);
-    p.x as usize + p.y as usize * strides[0] + p.z as usize * strides[1]
-}
-
 /// The 8 voxels around a position and the weights inside their cell.
 struct Cell {
     base: usize,
@@ -68,7 +59,8 @@ impl<'a> Sampler<'a> {
         let i = [p.x as usize, p.y as usize, p.z as usize];
         let step = |a: usize, n: usize, s: usize| if i[a] + 1 < n { s } else { 0 };
         Cell {
-            // The same voxel `base_voxel` names (p is already clamped): the walker and the sampler agree.
+            // The base voxel: `p` clamped, then truncated, as the interval walker takes it, so the two
+            // always agree on which cell a sample reads.
             base: i[0] + i[1] * self.stride_y + i[2] * self.stride_z,
             dx: step(0, self.dims[0], 1),
             dy: step(1, self.dims[1], self.stride_y),
