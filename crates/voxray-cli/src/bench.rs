@@ -96,6 +96,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         let mut samples = Vec::with_capacity(frames);
         let mut rays = 0;
         let mut fetches = 0.0;
+        let mut last = raycast::Stats::default();
         for i in 0..=frames {
             // Frame 0 is the warm-up; an orbit starts its timed frames at az 0°.
             let k = if i == 0 { 0 } else { (i - 1) % views.len() };
@@ -105,6 +106,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 samples.push(f.stats.samples);
                 rays = f.stats.rays_hit;
                 fetches = f.stats.fetches as f64;
+                last = f.stats;
             }
             bar.set(i as u64 + 1);
         }
@@ -126,6 +128,10 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 "threads": threads, "classify_ms": prep.classify_ms, "encode_ms": prep.encode_ms, "encode_cached": prep.cached,
                 "avg_coherence_distance": prep.coding.as_ref().map(|c| c.stats().avg_coherence),
                 "fetches_per_ray": fetches / rays.max(1) as f64, "ms_all": times,
+                "simd": raycast::Kernel::new(&scenes[0]).simd().name(),
+                "evaluated_per_ray": last.evaluated as f64 / rays.max(1) as f64,
+                "composited_per_ray": last.composited as f64 / rays.max(1) as f64,
+                "terminated_fraction": last.terminated as f64 / rays.max(1) as f64,
             });
             println!("{o}");
         } else {

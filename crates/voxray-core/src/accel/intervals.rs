@@ -72,7 +72,7 @@ impl Method {
 const ROUNDING_MARGIN: f64 = 1e-3;
 
 /// Fraction bits of the walker's fixed-point samples-per-voxel.
-const FIXED: u32 = 16;
+pub(crate) const FIXED: u32 = 16;
 
 /// `x` in the walker's fixed point, rounded down; steps below 2⁻²⁴ voxel count as that.
 fn fixed(x: f64) -> i64 {
@@ -105,6 +105,11 @@ impl<'a> Walker<'a> {
             margin: fixed(ROUNDING_MARGIN / step_in_index.abs().max_element() as f64) + 1,
             coherent,
         }
+    }
+
+    /// The fixed-point samples per voxel and rounding margin (for walkers in SIMD lanes).
+    pub(crate) fn counts(&self) -> (i64, i64) {
+        (self.per_voxel, self.margin)
     }
 
     /// The interval starting at sample `k`, at index-space position `p`; `last` is the ray's last

@@ -89,10 +89,17 @@ pub struct Bricks {
 }
 
 impl Bricks {
+    /// Bytes after the last brick, so that a 4-byte read at any code stays inside the array.
+    pub const PAD: usize = 3;
+
     /// The layout for a volume of `dims` voxels.
     pub fn new(dims: [usize; 3]) -> Bricks {
         let b = dims.map(|d| d.div_ceil(4));
         Bricks { row: b[0] * 64, slice: b[0] * b[1] * 64, len: b[0] * b[1] * b[2] * 64 }
+    }
+    /// Bytes from one row of bricks to the next (y), and from one slab to the next (z).
+    pub fn strides(&self) -> (usize, usize) {
+        (self.row, self.slice)
     }
     /// Offset of voxel `(x, y, z)`.
     #[inline(always)]
@@ -107,9 +114,10 @@ impl Bricks {
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
-    /// `codes` (x fastest) in this layout; padding holds 0. One slab of bricks per task.
+    /// `codes` (x fastest) in this layout, followed by [`Bricks::PAD`] bytes (for 4-byte gathers);
+    /// padding holds 0. One slab of bricks per task.
     fn brick(&self, codes: &[u8], dims: [usize; 3]) -> Vec<u8> {
-        let mut out = vec![0u8; self.len];
+        let mut out = vec![0u8; self.len + Self::PAD];
         out.par_chunks_mut(self.slice.max(1)).enumerate().for_each(|(zb, slab)| {
             for z in zb * 4..(zb * 4 + 4).min(dims[2]) {
                 for y in 0..dims[1] {
@@ -226,7 +234,7 @@ impl Coding {
     pub fn code(&self, x: usize, y: usize, z: usize) -> u8 {
         self.bricked[self.bricks.index(x, y, z)]
     }
-    /// The codes in [`Bricks`] layout, and the layout.
+    /// The codes in [`Bricks`] layout (with [`Bricks::PAD`] bytes after them), and the layout.
     pub fn bricked(&self) -> (&[u8], Bricks) {
         (&self.bricked, self.bricks)
     }

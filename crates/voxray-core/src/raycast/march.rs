@@ -10,11 +10,11 @@
 
 use glam::Vec3;
 
-use super::lanes::{self, Batch, Evaluated, LANES, LaneContext, Simd};
+use super::lanes::{self, Batch, Evaluated, LANES, LaneContext, LeapContext, LeapLanes, Simd};
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
 use crate::accel::Bricks;
-use crate::accel::intervals::{Interval, Method, Walker};
+use crate::accel::intervals::{FIXED, Interval, Method, Walker};
 use crate::camera::Ray;
 use crate::shade::{Shader, Shading};
 use crate::transfer::VoxelColor;
@@ -92,8 +92,9 @@ enum Event {
     Segment { s0: Slot, s1: usize, n: i64 },
 }
 
-/// Rays walked side by side by [`Kernel::cast_group`].
-pub(crate) const GROUP: usize = 4;
+/// Rays walked side by side by [`Kernel::cast_group`] (at most one per lane).
+pub(crate) const GROUP: usize = 16;
+const _: () = assert!(GROUP <= LANES);
 
 /// One ray in flight: its geometry, walk position, accumulated colour and the batch it planned.
 struct RayWalk<'a> {
@@ -216,6 +217,8 @@ pub struct Kernel<'a> {
     /// The resolved lane path, and its inputs when the lanes can take this scene.
     simd: Simd,
     lanes: Option<LaneContext<'a>>,
+    /// The coding array for walkers in SIMD lanes, where the lane path has them.
+    leap: Option<LeapContext<'a>>,
 }
 
 impl<'a> Kernel<'a> {
@@ -246,6 +249,21 @@ impl<'a> Kernel<'a> {
             background: Vec3::new(s.background[0] as f32, s.background[1] as f32, s.background[2] as f32),
             simd: s.simd.resolve(),
             lanes: Self::lane_context(scene),
+            leap: match (s.method, scene.coding) {
+                (Method::Old | Method::New, Some(c)) if s.simd.resolve() != Simd::Scalar => {
+                    let (codes, bricks) = c.bricked();
+                    let (row, slice) = bricks.strides();
+                    (codes.len() < i32::MAX as usize / 2).then_some(LeapContext {
+                        codes,
+                        brick_row: row as i32,
+                        brick_slice: slice as i32,
+                        max: [(d[0] - 1) as f32, (d[1] - 1) as f32, (d[2] - 1) as f32],
+                        step: scene.step_length() as f32,
+                        fixed: FIXED,
+                    })
+                }
+                _ => None,
+            },
         }
     }
 
@@ -492,11 +510,13 @@ impl<'a> Kernel<'a> {
             let done = match event {
                 Event::Dense(slot) => {
                     let s = take(slot);
+                    stats.composited += 1;
                     s.alpha > 0.0 && self.composite(&mut walk.acc, s.alpha, &s.shading, s.color)
                 }
                 Event::Segment { s0, s1, n } => {
                     let (a, b) = (take(s0), take(Slot::Fresh(s1)));
                     stats.segments += 1;
+                    stats.composited += n as u64;
                     self.composite_segment(&mut walk.acc, &a, &b, n)
                 }
             };
@@ -539,10 +559,29 @@ impl<'a> Kernel<'a> {
         debug_assert!(rays.len() <= GROUP && pixels.len() == rays.len());
         let bg = [self.background.x, self.background.y, self.background.z, 0.0];
         let mut walks: [Option<RayWalk<'a>>; GROUP] = Default::default();
+        // The rays whose empty intervals SIMD lanes take, and their lanes.
+        let mut vector = 0u32;
+        let mut leap = LeapLanes::default();
         for (g, ray) in rays.iter().enumerate() {
             walks[g] = self.begin(ray, stats);
-            if walks[g].is_none() {
-                pixels[g] = bg;
+            match &walks[g] {
+                None => pixels[g] = bg,
+                Some(w) => {
+                    if let (Some(_), Some(walker)) = (&self.leap, &w.walker) {
+                        let (per_voxel, margin) = walker.counts();
+                        // Lane arithmetic is 32-bit: (d − 1)·per_voxel with d < 128, and k.
+                        if per_voxel < 1 << 23 && margin < 1 << 23 && w.k >= 0 && w.k1 < 1 << 30 {
+                            leap.k1[g] = w.k1 as i32;
+                            leap.per_voxel[g] = per_voxel as i32;
+                            leap.margin[g] = margin as i32;
+                            for a in 0..3 {
+                                leap.o[a][g] = w.o_idx[a];
+                                leap.d[a][g] = w.d_idx[a];
+                            }
+                            vector |= 1 << g;
+                        }
+                    }
+                }
             }
         }
         loop {
@@ -556,6 +595,38 @@ impl<'a> Kernel<'a> {
             if !planning.contains(&true) {
                 break;
             }
+            // Rays in SIMD lanes walk their whole batch inside `leap`; the others step in turn.
+            if let Some(ctx) = &self.leap {
+                let mut live = 0u32;
+                for g in 0..GROUP {
+                    if planning[g]
+                        && vector & (1 << g) != 0
+                        && let Some(w) = &walks[g]
+                    {
+                        leap.k[g] = w.k as i32;
+                        live |= 1 << g;
+                    }
+                }
+                let mut fetches = 0;
+                let mut stop = |g: usize, k: i32| {
+                    let w = walks[g].as_mut()?;
+                    w.k = k as i64;
+                    let more = w.plan_step(&mut scratch[g].batch, stats);
+                    more.then_some(w.k as i32)
+                };
+                if live != 0 && lanes::leap(self.simd, ctx, &mut leap, live, &mut fetches, &mut stop) {
+                    for g in 0..GROUP {
+                        if live & (1 << g) != 0
+                            && let Some(w) = &mut walks[g]
+                        {
+                            // A lane that ran past its ray's end stopped without `stop`.
+                            w.k = w.k.max(leap.k[g] as i64);
+                            planning[g] = false;
+                        }
+                    }
+                }
+                stats.fetches += fetches;
+            }
             while planning.contains(&true) {
                 for g in 0..GROUP {
                     if planning[g]
@@ -568,6 +639,7 @@ impl<'a> Kernel<'a> {
             for g in 0..GROUP {
                 let Some(w) = &mut walks[g] else { continue };
                 let finished = w.n_events == 0 || {
+                    stats.evaluated += scratch[g].batch.n as u64;
                     self.evaluate(&mut scratch[g], -w.d_scene);
                     self.composite_batch(w, &scratch[g].out, stats)
                 };

@@ -105,6 +105,13 @@ pub struct Stats {
     pub fetches: u64,
     /// Coherent segments composited.
     pub segments: u64,
+    /// Samples evaluated, counting those the walk took ahead of an early termination and that were
+    /// never composited.
+    #[serde(default)]
+    pub evaluated: u64,
+    /// Points composited: ordinary samples and the sub-samples of coherent segments.
+    #[serde(default)]
+    pub composited: u64,
     /// Wall-clock time of the render, milliseconds.
     pub time_ms: f64,
 }
@@ -126,6 +133,8 @@ impl Stats {
         self.terminated += o.terminated;
         self.fetches += o.fetches;
         self.segments += o.segments;
+        self.evaluated += o.evaluated;
+        self.composited += o.composited;
     }
 }
 

@@ -2,7 +2,7 @@
 
 use std::arch::x86_64::*;
 
-use super::{Batch, Evaluated, LANES, LaneContext, Lanes, evaluate_lanes};
+use super::{Batch, Evaluated, LANES, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes};
 
 /// AVX2 vectors of 8 lanes; masks are all-ones float lanes.
 pub(super) struct Avx2;
@@ -84,6 +84,62 @@ unsafe impl Lanes for Avx2 {
         (unsafe { _mm256_movemask_ps(m) }) as u32
     }
     #[inline(always)]
+    fn from_bits(bits: u32) -> __m256 {
+        unsafe {
+            let lane = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+            let b = _mm256_and_si256(_mm256_set1_epi32(bits as i32), lane);
+            _mm256_castsi256_ps(_mm256_cmpeq_epi32(b, lane))
+        }
+    }
+    #[inline(always)]
+    fn isub(a: __m256i, b: __m256i) -> __m256i {
+        unsafe { _mm256_sub_epi32(a, b) }
+    }
+    #[inline(always)]
+    fn iand(a: __m256i, b: __m256i) -> __m256i {
+        unsafe { _mm256_and_si256(a, b) }
+    }
+    #[inline(always)]
+    fn ior(a: __m256i, b: __m256i) -> __m256i {
+        unsafe { _mm256_or_si256(a, b) }
+    }
+    #[inline(always)]
+    fn imax(a: __m256i, b: __m256i) -> __m256i {
+        unsafe { _mm256_max_epi32(a, b) }
+    }
+    #[inline(always)]
+    fn shl(a: __m256i, n: u32) -> __m256i {
+        unsafe { _mm256_sllv_epi32(a, _mm256_set1_epi32(n as i32)) }
+    }
+    #[inline(always)]
+    fn sar(a: __m256i, n: u32) -> __m256i {
+        unsafe { _mm256_srav_epi32(a, _mm256_set1_epi32(n as i32)) }
+    }
+    #[inline(always)]
+    fn iload(a: &[i32; LANES], at: usize) -> __m256i {
+        assert!(at + 8 <= LANES);
+        // SAFETY: 8 integers from `at` lie inside `a`.
+        unsafe { _mm256_loadu_si256(a.as_ptr().add(at).cast()) }
+    }
+    #[inline(always)]
+    fn istore(v: __m256i, a: &mut [i32; LANES], at: usize) {
+        assert!(at + 8 <= LANES);
+        // SAFETY: as in `iload`.
+        unsafe { _mm256_storeu_si256(a.as_mut_ptr().add(at).cast(), v) }
+    }
+    #[inline(always)]
+    unsafe fn gather_bytes(v: &[u8], i: __m256i, m: __m256) -> __m256i {
+        // SAFETY: the caller guarantees 4 bytes from every masked lane's offset lie in `v`.
+        unsafe {
+            _mm256_mask_i32gather_epi32::<1>(
+                _mm256_setzero_si256(),
+                v.as_ptr().cast::<i32>(),
+                i,
+                _mm256_castps_si256(m),
+            )
+        }
+    }
+    #[inline(always)]
     fn isplat(x: i32) -> __m256i {
         unsafe { _mm256_set1_epi32(x) }
     }
@@ -146,5 +202,25 @@ pub(super) unsafe fn evaluate(ctx: &LaneContext, view: [f32; 3], batch: &Batch, 
         // SAFETY: AVX2 is enabled here; the caller vouches for `ctx`.
         unsafe { evaluate_lanes::<Avx2>(ctx, view, batch, at, out) };
         at += Avx2::N;
+    }
+}
+
+/// [`super::leap`], 8 lanes at a time.
+///
+/// # Safety
+/// The CPU has AVX2; `ctx.codes` is padded by 3 bytes.
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn leap(
+    ctx: &LeapContext,
+    lanes: &mut LeapLanes,
+    live: u32,
+    fetches: &mut u64,
+    stop: &mut dyn FnMut(usize, i32) -> Option<i32>,
+) {
+    for at in [0, 8] {
+        if (live >> at) & 0xff != 0 {
+            // SAFETY: AVX2 is enabled here; the caller vouches for `ctx`.
+            unsafe { leap_lanes::<Avx2>(ctx, lanes, at, live, fetches, stop) };
+        }
     }
 }

@@ -2,7 +2,7 @@
 
 use std::arch::x86_64::*;
 
-use super::{Batch, Evaluated, LANES, LaneContext, Lanes, evaluate_lanes};
+use super::{Batch, Evaluated, LANES, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes};
 
 /// AVX-512F vectors of 16 lanes.
 pub(super) struct Avx512;
@@ -84,6 +84,51 @@ unsafe impl Lanes for Avx512 {
         m as u32
     }
     #[inline(always)]
+    fn from_bits(bits: u32) -> __mmask16 {
+        bits as __mmask16
+    }
+    #[inline(always)]
+    fn isub(a: __m512i, b: __m512i) -> __m512i {
+        unsafe { _mm512_sub_epi32(a, b) }
+    }
+    #[inline(always)]
+    fn iand(a: __m512i, b: __m512i) -> __m512i {
+        unsafe { _mm512_and_si512(a, b) }
+    }
+    #[inline(always)]
+    fn ior(a: __m512i, b: __m512i) -> __m512i {
+        unsafe { _mm512_or_si512(a, b) }
+    }
+    #[inline(always)]
+    fn imax(a: __m512i, b: __m512i) -> __m512i {
+        unsafe { _mm512_max_epi32(a, b) }
+    }
+    #[inline(always)]
+    fn shl(a: __m512i, n: u32) -> __m512i {
+        unsafe { _mm512_sllv_epi32(a, _mm512_set1_epi32(n as i32)) }
+    }
+    #[inline(always)]
+    fn sar(a: __m512i, n: u32) -> __m512i {
+        unsafe { _mm512_srav_epi32(a, _mm512_set1_epi32(n as i32)) }
+    }
+    #[inline(always)]
+    fn iload(a: &[i32; LANES], at: usize) -> __m512i {
+        assert!(at + 16 <= LANES);
+        // SAFETY: 16 integers from `at` lie inside `a`.
+        unsafe { _mm512_loadu_si512(a.as_ptr().add(at).cast()) }
+    }
+    #[inline(always)]
+    fn istore(v: __m512i, a: &mut [i32; LANES], at: usize) {
+        assert!(at + 16 <= LANES);
+        // SAFETY: as in `iload`.
+        unsafe { _mm512_storeu_si512(a.as_mut_ptr().add(at).cast(), v) }
+    }
+    #[inline(always)]
+    unsafe fn gather_bytes(v: &[u8], i: __m512i, m: __mmask16) -> __m512i {
+        // SAFETY: the caller guarantees 4 bytes from every masked lane's offset lie in `v`.
+        unsafe { _mm512_mask_i32gather_epi32::<1>(_mm512_setzero_si512(), m, i, v.as_ptr().cast::<i32>()) }
+    }
+    #[inline(always)]
     fn isplat(x: i32) -> __m512i {
         unsafe { _mm512_set1_epi32(x) }
     }
@@ -143,4 +188,20 @@ pub(super) unsafe fn evaluate(ctx: &LaneContext, view: [f32; 3], batch: &Batch, 
     out.scalar = 0;
     // SAFETY: AVX-512F is enabled here; the caller vouches for `ctx`.
     unsafe { evaluate_lanes::<Avx512>(ctx, view, batch, 0, out) };
+}
+
+/// [`super::leap`], 16 lanes at once.
+///
+/// # Safety
+/// The CPU has AVX-512F; `ctx.codes` is padded by 3 bytes.
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn leap(
+    ctx: &LeapContext,
+    lanes: &mut LeapLanes,
+    live: u32,
+    fetches: &mut u64,
+    stop: &mut dyn FnMut(usize, i32) -> Option<i32>,
+) {
+    // SAFETY: AVX-512F is enabled here; the caller vouches for `ctx`.
+    unsafe { leap_lanes::<Avx512>(ctx, lanes, 0, live, fetches, stop) };
 }

@@ -188,12 +188,30 @@ pub(crate) unsafe trait Lanes {
     fn and(a: Self::M, b: Self::M) -> Self::M;
     fn and_not(a: Self::M, b: Self::M) -> Self::M;
     fn bits(m: Self::M) -> u32;
+    /// The mask with lane `i` set where bit `i` is.
+    fn from_bits(bits: u32) -> Self::M;
 
     fn isplat(x: i32) -> Self::I;
     fn iadd(a: Self::I, b: Self::I) -> Self::I;
     fn imul(a: Self::I, b: Self::I) -> Self::I;
     fn ilt(a: Self::I, b: Self::I) -> Self::M;
     fn iselect(m: Self::M, t: Self::I, f: Self::I) -> Self::I;
+    fn isub(a: Self::I, b: Self::I) -> Self::I;
+    fn iand(a: Self::I, b: Self::I) -> Self::I;
+    fn ior(a: Self::I, b: Self::I) -> Self::I;
+    fn imax(a: Self::I, b: Self::I) -> Self::I;
+    /// Shifts left by `n` bits.
+    fn shl(a: Self::I, n: u32) -> Self::I;
+    /// Shifts right by `n` bits, arithmetically.
+    fn sar(a: Self::I, n: u32) -> Self::I;
+    fn iload(a: &[i32; LANES], at: usize) -> Self::I;
+    fn istore(v: Self::I, a: &mut [i32; LANES], at: usize);
+    /// The 4 bytes at `v[i..]` of each lane of `m`, little-endian (0 in the other lanes, which
+    /// read nothing).
+    ///
+    /// # Safety
+    /// `i + 4 ≤ v.len()` in every lane of `m`.
+    unsafe fn gather_bytes(v: &[u8], i: Self::I, m: Self::M) -> Self::I;
     /// Truncation towards zero.
     fn to_int(a: Self::F) -> Self::I;
     fn to_float(a: Self::I) -> Self::F;
@@ -208,6 +226,135 @@ pub(crate) unsafe trait Lanes {
     /// # Safety
     /// `i + 1 < v.len()` where `m`, `1 ≤ i < v.len()` elsewhere.
     unsafe fn gather_corner(v: &[u16], i: Self::I, m: Self::M) -> (Self::F, Self::F);
+}
+
+/// Rays of a group in lanes for [`leap`]: where each one is and how its walker counts.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct LeapLanes {
+    pub k: [i32; LANES],
+    pub k1: [i32; LANES],
+    pub o: [[f32; LANES]; 3],
+    pub d: [[f32; LANES]; 3],
+    pub per_voxel: [i32; LANES],
+    pub margin: [i32; LANES],
+}
+
+/// The coding array as [`leap`] reads it.
+pub(crate) struct LeapContext<'a> {
+    /// Bricked codes, followed by at least 3 bytes of padding.
+    pub codes: &'a [u8],
+    pub brick_row: i32,
+    pub brick_slice: i32,
+    pub max: [f32; 3],
+    pub step: f32,
+    pub fixed: u32,
+}
+
+/// Advances the rays of `live` (bit per lane) through empty intervals, all at once, exactly as the
+/// scalar walker would (same positions, cells and leap lengths). A lane that meets a sample not at
+/// the start of an empty interval hands it to `stop(lane, k)`, which walks what follows there and
+/// returns where the lane goes on, or `None` when its ray stops walking; a lane past its last sample
+/// stops. Returns false, doing nothing, when the path is not compiled in. Adds the empty intervals
+/// taken to `fetches`.
+pub(crate) fn leap(
+    simd: Simd,
+    ctx: &LeapContext,
+    lanes: &mut LeapLanes,
+    live: u32,
+    fetches: &mut u64,
+    stop: &mut dyn FnMut(usize, i32) -> Option<i32>,
+) -> bool {
+    match simd {
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2 => {
+            // SAFETY: `simd` was resolved against the running CPU's features.
+            unsafe { avx2::leap(ctx, lanes, live, fetches, stop) };
+            true
+        }
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => {
+            // SAFETY: as above.
+            unsafe { avx512::leap(ctx, lanes, live, fetches, stop) };
+            true
+        }
+        _ => false,
+    }
+}
+
+/// [`leap`] for lanes `at .. at + L::N`.
+///
+/// # Safety
+/// Runs with `L`'s instruction set; `ctx.codes` is padded by 3 bytes.
+#[inline(always)]
+pub(crate) unsafe fn leap_lanes<L: Lanes>(
+    ctx: &LeapContext,
+    lanes: &mut LeapLanes,
+    at: usize,
+    live: u32,
+    fetches: &mut u64,
+    stop: &mut dyn FnMut(usize, i32) -> Option<i32>,
+) {
+    let mut live = L::from_bits((live >> at) & ((1u32 << L::N) - 1));
+    let zero = L::splat(0.0);
+    let step = L::splat(ctx.step);
+    let o = [L::load(&lanes.o[0], at), L::load(&lanes.o[1], at), L::load(&lanes.o[2], at)];
+    let d = [L::load(&lanes.d[0], at), L::load(&lanes.d[1], at), L::load(&lanes.d[2], at)];
+    let max = [L::splat(ctx.max[0]), L::splat(ctx.max[1]), L::splat(ctx.max[2])];
+    let (one, three) = (L::isplat(1), L::isplat(3));
+    let end = L::iadd(L::iload(&lanes.k1, at), one);
+    let per_voxel = L::iload(&lanes.per_voxel, at);
+    let margin = L::iload(&lanes.margin, at);
+    let (row, slice) = (L::isplat(ctx.brick_row), L::isplat(ctx.brick_slice));
+    let mut k = L::iload(&lanes.k, at);
+    loop {
+        // Lanes still inside their ray.
+        live = L::and(live, L::ilt(k, end));
+        if L::bits(live) == 0 {
+            break;
+        }
+        // The position of sample k and its cell, as `RayWalk::at` and `Walker::at` take them.
+        let t = L::mul(L::to_float(k), step);
+        let mut i = [L::isplat(0); 3];
+        for a in 0..3 {
+            let p = L::add(o[a], L::mul(d[a], t));
+            i[a] = L::to_int(L::min(L::max(p, zero), max[a]));
+        }
+        // `Bricks::index`.
+        let bricks = L::iadd(
+            L::iadd(L::shl(L::sar(i[0], 2), 6), L::imul(L::sar(i[1], 2), row)),
+            L::imul(L::sar(i[2], 2), slice),
+        );
+        let within =
+            L::ior(L::ior(L::shl(L::iand(i[2], three), 4), L::shl(L::iand(i[1], three), 2)), L::iand(i[0], three));
+        // SAFETY: clamped cells index inside the bricks; the caller pads them by 3 bytes.
+        let code = L::iand(unsafe { L::gather_bytes(ctx.codes, L::iadd(bricks, within), live) }, L::isplat(0xff));
+        // An empty voxel at distance ≥ 1: codes 1 ..= 127.
+        let empty = L::and(L::ilt(L::isplat(0), code), L::ilt(code, L::isplat(128)));
+        // `Walker::at`: j = max(((d − 1)·per_voxel − margin) >> FIXED, 0), next k = k + j + 1.
+        let j = L::imax(L::sar(L::isub(L::imul(L::isub(code, one), per_voxel), margin), ctx.fixed), L::isplat(0));
+        let stopped = L::bits(L::and_not(live, empty));
+        live = L::and(live, empty);
+        k = L::iselect(live, L::iadd(k, L::iadd(j, one)), k);
+        // The scalar walker counts a fetch per interval: here the empty ones; the fetch a lane
+        // stops at is `stop`'s.
+        *fetches += L::bits(live).count_ones() as u64;
+        if stopped != 0 {
+            L::istore(k, &mut lanes.k, at);
+            let mut keep = L::bits(live);
+            let mut left = stopped;
+            while left != 0 {
+                let b = left.trailing_zeros() as usize;
+                if let Some(next) = stop(at + b, lanes.k[at + b]) {
+                    lanes.k[at + b] = next;
+                    keep |= 1 << b;
+                }
+                left &= left - 1;
+            }
+            k = L::iload(&lanes.k, at);
+            live = L::from_bits(keep);
+        }
+    }
+    L::istore(k, &mut lanes.k, at);
 }
 
 #[inline(always)]
