@@ -92,26 +92,66 @@ impl Camera {
     /// The ray through pixel centre `(px + 0.5, py + 0.5)` of a `width × height` image (row 0 at the
     /// top), with its clipping range `[t_near, t_far]` along it.
     pub fn ray(&self, px: usize, py: usize, width: usize, height: usize) -> Ray {
-        let f = self.forward();
+        self.pixels(width, height).ray(px, py)
+    }
+
+    /// The rays of a `width × height` image, with the per-image work (basis, field of view) done
+    /// once: [`PixelRays::ray`] gives exactly [`Camera::ray`].
+    pub fn pixels(&self, width: usize, height: usize) -> PixelRays {
         let (right, up) = self.basis();
-        let aspect = width as f64 / height as f64;
+        PixelRays {
+            forward: self.forward(),
+            right,
+            up,
+            eye: self.eye,
+            width: width as f64,
+            height: height as f64,
+            aspect: width as f64 / height as f64,
+            half: match self.projection {
+                Projection::Perspective { fov_y_deg } => (fov_y_deg.to_radians() * 0.5).tan(),
+                Projection::Orthographic { height: vh } => vh * 0.5,
+            },
+            perspective: matches!(self.projection, Projection::Perspective { .. }),
+            near: self.near.max(0.0),
+            far: self.far,
+        }
+    }
+}
+
+/// A camera's rays for one image size ([`Camera::pixels`]).
+#[derive(Clone, Copy, Debug)]
+pub struct PixelRays {
+    forward: DVec3,
+    right: DVec3,
+    up: DVec3,
+    eye: DVec3,
+    width: f64,
+    height: f64,
+    aspect: f64,
+    /// tan(fov/2) for perspective, half the view height for orthographic.
+    half: f64,
+    perspective: bool,
+    near: f64,
+    far: f64,
+}
+
+impl PixelRays {
+    /// The ray through pixel centre `(px + 0.5, py + 0.5)` (row 0 at the top), with its clipping
+    /// range `[t_near, t_far]` along it.
+    pub fn ray(&self, px: usize, py: usize) -> Ray {
+        let (f, right, up, h) = (self.forward, self.right, self.up, self.half);
         // Normalised device coordinates in [-1, 1], y up.
-        let sx = ((px as f64 + 0.5) / width as f64) * 2.0 - 1.0;
-        let sy = 1.0 - ((py as f64 + 0.5) / height as f64) * 2.0;
-        let (origin, dir) = match self.projection {
-            Projection::Perspective { fov_y_deg } => {
-                let h = (fov_y_deg.to_radians() * 0.5).tan();
-                let d = f + right * (sx * h * aspect) + up * (sy * h);
-                (self.eye, d.normalize())
-            }
-            Projection::Orthographic { height: vh } => {
-                let o = self.eye + right * (sx * vh * 0.5 * aspect) + up * (sy * vh * 0.5);
-                (o, f)
-            }
+        let sx = ((px as f64 + 0.5) / self.width) * 2.0 - 1.0;
+        let sy = 1.0 - ((py as f64 + 0.5) / self.height) * 2.0;
+        let (origin, dir) = if self.perspective {
+            let d = f + right * (sx * h * self.aspect) + up * (sy * h);
+            (self.eye, d.normalize())
+        } else {
+            (self.eye + right * (sx * h * self.aspect) + up * (sy * h), f)
         };
         // Clipping planes are distances along the view axis; convert to distances along the ray.
         let cos = dir.dot(f).max(1e-12);
-        Ray { origin, dir, t_near: self.near.max(0.0) / cos, t_far: self.far / cos }
+        Ray { origin, dir, t_near: self.near / cos, t_far: self.far / cos }
     }
 }
 

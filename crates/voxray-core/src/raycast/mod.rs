@@ -250,6 +250,7 @@ pub fn render(scene: &Scene, camera: &Camera, width: usize, height: usize) -> Fr
 pub fn resample_bound(scene: &Scene, camera: &Camera, width: usize, height: usize) -> (u64, f64) {
     let start = Instant::now();
     let kernel = march::Kernel::new(scene);
+    let pixels = camera.pixels(width, height);
     let tiles_x = width.div_ceil(TILE);
     let total = tiles_x * height.div_ceil(TILE);
     let (samples, sum) = (0..total)
@@ -259,7 +260,7 @@ pub fn resample_bound(scene: &Scene, camera: &Camera, width: usize, height: usiz
             let (mut n, mut sum) = (0u64, 0.0f32);
             for y in y0..(y0 + TILE).min(height) {
                 for x in x0..(x0 + TILE).min(width) {
-                    let (k, s) = kernel.resample_only(&camera.ray(x, y, width, height));
+                    let (k, s) = kernel.resample_only(&pixels.ray(x, y));
                     n += k;
                     sum += s;
                 }
@@ -285,6 +286,7 @@ pub fn render_with_progress(
     let total = tiles_x * tiles_y;
     let done = AtomicUsize::new(0);
     let kernel = march::Kernel::new(scene);
+    let pixels = camera.pixels(width, height);
     let tiles: Vec<(Vec<[f32; 4]>, Stats)> = (0..total)
         .into_par_iter()
         .map(|t| {
@@ -298,7 +300,7 @@ pub fn render_with_progress(
                 rays.clear();
                 for j in 0..chunk.len() {
                     let q = i * march::GROUP + j;
-                    rays.push(camera.ray(x0 + q % (x1 - x0), y0 + q / (x1 - x0), width, height));
+                    rays.push(pixels.ray(x0 + q % (x1 - x0), y0 + q / (x1 - x0)));
                 }
                 kernel.cast_group(&rays, &mut stats, &mut scratch, chunk);
             }
