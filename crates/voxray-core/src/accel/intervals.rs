@@ -116,9 +116,20 @@ impl<'a> Walker<'a> {
     /// sample index inside the volume.
     #[inline]
     pub fn at(&self, p: Vec3, k: i64, last: i64) -> Interval {
-        // The base voxel of the sample's cell, as the sampler takes it.
+        self.interval(self.code_at(p), k, last)
+    }
+
+    /// The code of the cell holding `p`: its base voxel, `p` clamped and truncated as the sampler
+    /// takes it.
+    #[inline]
+    pub fn code_at(&self, p: Vec3) -> u8 {
         let p = p.clamp(Vec3::ZERO, self.max);
-        let code = self.codes[self.bricks.index(p.x as usize, p.y as usize, p.z as usize)];
+        self.codes[self.bricks.index(p.x as usize, p.y as usize, p.z as usize)]
+    }
+
+    /// The interval starting at sample `k` whose cell has code `code` ([`Walker::code_at`]).
+    #[inline]
+    pub fn interval(&self, code: u8, k: i64, last: i64) -> Interval {
         let d = (code & MAX_DISTANCE) as i64;
         if code & NON_EMPTY == 0 {
             if d >= 1 {

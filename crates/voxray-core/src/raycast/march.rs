@@ -131,9 +131,10 @@ impl RayWalk<'_> {
         self.last_end = self.carried.as_ref().map(|&(bk, _)| (bk, Slot::Carried));
     }
 
-    /// Walks one interval into the batch; returns whether there is room and ray left for another.
+    /// Walks one interval into the batch (`code`: the code at sample `k` where a SIMD walker has
+    /// read it already); returns whether there is room and ray left for another.
     #[inline]
-    fn plan_step(&mut self, batch: &mut Batch, stats: &mut Stats) -> bool {
+    fn plan_step(&mut self, batch: &mut Batch, stats: &mut Stats, code: Option<u8>) -> bool {
         let k = self.k;
         if k > self.k1 || batch.n + 2 > LANES {
             return false;
@@ -142,7 +143,7 @@ impl RayWalk<'_> {
         let interval = match &self.walker {
             Some(w) => {
                 stats.fetches += 1;
-                w.at(p, k, self.k1)
+                w.interval(code.unwrap_or_else(|| w.code_at(p)), k, self.k1)
             }
             None => Interval::Dense { end: self.k1 + 1 },
         };
@@ -608,10 +609,10 @@ impl<'a> Kernel<'a> {
                     }
                 }
                 let mut fetches = 0;
-                let mut stop = |g: usize, k: i32| {
+                let mut stop = |g: usize, k: i32, code: u8| {
                     let w = walks[g].as_mut()?;
                     w.k = k as i64;
-                    let more = w.plan_step(&mut scratch[g].batch, stats);
+                    let more = w.plan_step(&mut scratch[g].batch, stats, Some(code));
                     more.then_some(w.k as i32)
                 };
                 if live != 0 && lanes::leap(self.simd, ctx, &mut leap, live, &mut fetches, &mut stop) {
@@ -632,7 +633,7 @@ impl<'a> Kernel<'a> {
                     if planning[g]
                         && let Some(w) = &mut walks[g]
                     {
-                        planning[g] = w.plan_step(&mut scratch[g].batch, stats);
+                        planning[g] = w.plan_step(&mut scratch[g].batch, stats, None);
                     }
                 }
             }

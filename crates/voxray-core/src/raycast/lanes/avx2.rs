@@ -215,7 +215,7 @@ pub(super) unsafe fn leap(
     lanes: &mut LeapLanes,
     live: u32,
     fetches: &mut u64,
-    stop: &mut dyn FnMut(usize, i32) -> Option<i32>,
+    stop: &mut dyn FnMut(usize, i32, u8) -> Option<i32>,
 ) {
     for at in [0, 8] {
         if (live >> at) & 0xff != 0 {

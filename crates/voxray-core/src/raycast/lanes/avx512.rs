@@ -200,7 +200,7 @@ pub(super) unsafe fn leap(
     lanes: &mut LeapLanes,
     live: u32,
     fetches: &mut u64,
-    stop: &mut dyn FnMut(usize, i32) -> Option<i32>,
+    stop: &mut dyn FnMut(usize, i32, u8) -> Option<i32>,
 ) {
     // SAFETY: AVX-512F is enabled here; the caller vouches for `ctx`.
     unsafe { leap_lanes::<Avx512>(ctx, lanes, 0, live, fetches, stop) };

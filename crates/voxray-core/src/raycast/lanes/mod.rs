@@ -237,6 +237,8 @@ pub(crate) struct LeapLanes {
     pub d: [[f32; LANES]; 3],
     pub per_voxel: [i32; LANES],
     pub margin: [i32; LANES],
+    /// The code each lane last read.
+    pub code: [i32; LANES],
 }
 
 /// The coding array as [`leap`] reads it.
@@ -252,7 +254,7 @@ pub(crate) struct LeapContext<'a> {
 
 /// Advances the rays of `live` (bit per lane) through empty intervals, all at once, exactly as the
 /// scalar walker would (same positions, cells and leap lengths). A lane that meets a sample not at
-/// the start of an empty interval hands it to `stop(lane, k)`, which walks what follows there and
+/// the start of an empty interval hands it and its code to `stop(lane, k, code)`, which walks what follows there and
 /// returns where the lane goes on, or `None` when its ray stops walking; a lane past its last sample
 /// stops. Returns false, doing nothing, when the path is not compiled in. Adds the empty intervals
 /// taken to `fetches`.
@@ -262,7 +264,7 @@ pub(crate) fn leap(
     lanes: &mut LeapLanes,
     live: u32,
     fetches: &mut u64,
-    stop: &mut dyn FnMut(usize, i32) -> Option<i32>,
+    stop: &mut dyn FnMut(usize, i32, u8) -> Option<i32>,
 ) -> bool {
     match simd {
         #[cfg(target_arch = "x86_64")]
@@ -292,7 +294,7 @@ pub(crate) unsafe fn leap_lanes<L: Lanes>(
     at: usize,
     live: u32,
     fetches: &mut u64,
-    stop: &mut dyn FnMut(usize, i32) -> Option<i32>,
+    stop: &mut dyn FnMut(usize, i32, u8) -> Option<i32>,
 ) {
     let mut live = L::from_bits((live >> at) & ((1u32 << L::N) - 1));
     let zero = L::splat(0.0);
@@ -340,11 +342,12 @@ pub(crate) unsafe fn leap_lanes<L: Lanes>(
         *fetches += L::bits(live).count_ones() as u64;
         if stopped != 0 {
             L::istore(k, &mut lanes.k, at);
+            L::istore(code, &mut lanes.code, at);
             let mut keep = L::bits(live);
             let mut left = stopped;
             while left != 0 {
                 let b = left.trailing_zeros() as usize;
-                if let Some(next) = stop(at + b, lanes.k[at + b]) {
+                if let Some(next) = stop(at + b, lanes.k[at + b], lanes.code[at + b] as u8) {
                     lanes.k[at + b] = next;
                     keep |= 1 << b;
                 }
