@@ -112,9 +112,27 @@ struct RayWalk<'a> {
     carried: Option<(i64, Sample)>,
     /// The end of the interval planned last, where the next one may start without a new sample.
     last_end: Option<(i64, Slot)>,
-    /// Every event but a reused or carried start takes a lane of its own: 2·LANES is ample.
-    events: [Event; 2 * LANES],
-    n_events: usize,
+}
+
+/// The compositing steps of one batch, in ray order. Every event but a reused or carried start
+/// takes a lane of its own: 2·LANES is ample.
+struct Events {
+    list: [Event; 2 * LANES],
+    n: usize,
+}
+
+impl Default for Events {
+    fn default() -> Self {
+        Events { list: [Event::Dense(Slot::Carried); 2 * LANES], n: 0 }
+    }
+}
+
+impl Events {
+    #[inline]
+    fn push(&mut self, e: Event) {
+        self.list[self.n] = e;
+        self.n += 1;
+    }
 }
 
 impl RayWalk<'_> {
@@ -125,16 +143,16 @@ impl RayWalk<'_> {
         (self.o_idx + self.d_idx * t, self.o_scene + self.d_scene * t)
     }
 
-    fn start_batch(&mut self, batch: &mut Batch) {
+    fn start_batch(&mut self, batch: &mut Batch, events: &mut Events) {
         batch.n = 0;
-        self.n_events = 0;
+        events.n = 0;
         self.last_end = self.carried.as_ref().map(|&(bk, _)| (bk, Slot::Carried));
     }
 
     /// Walks one interval into the batch (`code`: the code at sample `k` where a SIMD walker has
     /// read it already); returns whether there is room and ray left for another.
     #[inline]
-    fn plan_step(&mut self, batch: &mut Batch, stats: &mut Stats, code: Option<u8>) -> bool {
+    fn plan_step(&mut self, batch: &mut Batch, events: &mut Events, stats: &mut Stats, code: Option<u8>) -> bool {
         let k = self.k;
         if k > self.k1 || batch.n + 2 > LANES {
             return false;
@@ -158,14 +176,12 @@ impl RayWalk<'_> {
                 self.k = end;
             }
             Interval::Dense { end } => {
-                self.events[self.n_events] = Event::Dense(start(batch, self.last_end));
-                self.n_events += 1;
+                events.push(Event::Dense(start(batch, self.last_end)));
                 // The rest of the run, as far as the batch holds (the walk refetches after).
                 let stop = end.min(k + 1 + (LANES - batch.n) as i64);
                 for j in k + 1..stop {
                     let (p, pos) = self.at(j);
-                    self.events[self.n_events] = Event::Dense(Slot::Fresh(batch.push(p, pos)));
-                    self.n_events += 1;
+                    events.push(Event::Dense(Slot::Fresh(batch.push(p, pos))));
                 }
                 self.last_end = None;
                 self.k = stop;
@@ -174,8 +190,7 @@ impl RayWalk<'_> {
                 let s0 = start(batch, self.last_end);
                 let (p1, pos1) = self.at(end);
                 let s1 = batch.push(p1, pos1);
-                self.events[self.n_events] = Event::Segment { s0, s1, n: end - k };
-                self.n_events += 1;
+                events.push(Event::Segment { s0, s1, n: end - k });
                 self.last_end = Some((end, Slot::Fresh(s1)));
                 self.k = end;
             }
@@ -188,6 +203,7 @@ impl RayWalk<'_> {
 #[derive(Default)]
 pub(crate) struct Scratch {
     batch: Batch,
+    events: Events,
     out: Evaluated,
 }
 
@@ -488,14 +504,12 @@ impl<'a> Kernel<'a> {
             acc: Accumulator { color: Vec3::ZERO, transparency: 1.0 },
             carried: None,
             last_end: None,
-            events: [Event::Dense(Slot::Carried); 2 * LANES],
-            n_events: 0,
         })
     }
 
     /// Composites the batch `walk` planned, from `out`; returns whether the ray is finished
     /// (terminated early or past its last sample).
-    fn composite_batch(&self, walk: &mut RayWalk, out: &Evaluated, stats: &mut Stats) -> bool {
+    fn composite_batch(&self, walk: &mut RayWalk, events: &Events, out: &Evaluated, stats: &mut Stats) -> bool {
         let carried = walk.carried;
         let mut take = |slot: Slot| match slot {
             Slot::Fresh(i) => {
@@ -507,7 +521,7 @@ impl<'a> Kernel<'a> {
             Slot::Reused(i) => Sample::get(out, i),
             Slot::Carried => carried.map(|(_, s)| s).unwrap_or_default(),
         };
-        for &event in &walk.events[..walk.n_events] {
+        for &event in &events.list[..events.n] {
             let done = match event {
                 Event::Dense(slot) => {
                     let s = take(slot);
@@ -589,7 +603,8 @@ impl<'a> Kernel<'a> {
             let mut planning = [false; GROUP];
             for g in 0..GROUP {
                 if let Some(w) = &mut walks[g] {
-                    w.start_batch(&mut scratch[g].batch);
+                    let sc = &mut scratch[g];
+                    w.start_batch(&mut sc.batch, &mut sc.events);
                     planning[g] = true;
                 }
             }
@@ -612,7 +627,8 @@ impl<'a> Kernel<'a> {
                 let mut stop = |g: usize, k: i32, code: u8| {
                     let w = walks[g].as_mut()?;
                     w.k = k as i64;
-                    let more = w.plan_step(&mut scratch[g].batch, stats, Some(code));
+                    let sc = &mut scratch[g];
+                    let more = w.plan_step(&mut sc.batch, &mut sc.events, stats, Some(code));
                     more.then_some(w.k as i32)
                 };
                 if live != 0 && lanes::leap(self.simd, ctx, &mut leap, live, &mut fetches, &mut stop) {
@@ -633,16 +649,17 @@ impl<'a> Kernel<'a> {
                     if planning[g]
                         && let Some(w) = &mut walks[g]
                     {
-                        planning[g] = w.plan_step(&mut scratch[g].batch, stats, None);
+                        let sc = &mut scratch[g];
+                        planning[g] = w.plan_step(&mut sc.batch, &mut sc.events, stats, None);
                     }
                 }
             }
             for g in 0..GROUP {
                 let Some(w) = &mut walks[g] else { continue };
-                let finished = w.n_events == 0 || {
+                let finished = scratch[g].events.n == 0 || {
                     stats.evaluated += scratch[g].batch.n as u64;
                     self.evaluate(&mut scratch[g], -w.d_scene);
-                    self.composite_batch(w, &scratch[g].out, stats)
+                    self.composite_batch(w, &scratch[g].events, &scratch[g].out, stats)
                 };
                 if finished {
                     pixels[g] = self.pixel(&w.acc);

@@ -370,14 +370,6 @@ fn dot<L: Lanes>(a: [L::F; 3], b: [L::F; 3]) -> L::F {
     L::add(L::add(L::mul(a[0], b[0]), L::mul(a[1], b[1])), L::mul(a[2], b[2]))
 }
 
-/// One x row of a cell's corners blended at `fx` (`x00` of `Sampler::trilinear`).
-#[inline(always)]
-fn corner_row<L: Lanes>(v: &[u16], r: L::I, has_next: L::M, fx: L::F) -> L::F {
-    // SAFETY: the caller's rows are clamped cell corners (see `evaluate_lanes`).
-    let (a, b) = unsafe { L::gather_corner(v, r, has_next) };
-    lerp::<L>(a, b, fx)
-}
-
 /// The voxels `V(ox, oy, oz)` and `V(ox + 1, oy, oz)` around base voxels `b`.
 ///
 /// # Safety
@@ -439,10 +431,19 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes>(
 
     // Trilinear opacity, as `Sampler::trilinear`. Corners: a lane without an x neighbour sits on
     // the far x face, so its row index is at least 1 (dims ≥ 4) and the pair ending there exists.
-    let x00 = corner_row::<L>(v, base, has_next[0], f[0]);
-    let x10 = corner_row::<L>(v, L::iadd(base, dy), has_next[0], f[0]);
-    let x01 = corner_row::<L>(v, L::iadd(base, dz), has_next[0], f[0]);
-    let x11 = corner_row::<L>(v, L::iadd(L::iadd(base, dz), dy), has_next[0], f[0]);
+    // SAFETY: the rows are clamped cell corners; see above.
+    let (c00, c10, c01, c11) = unsafe {
+        (
+            L::gather_corner(v, base, has_next[0]),
+            L::gather_corner(v, L::iadd(base, dy), has_next[0]),
+            L::gather_corner(v, L::iadd(base, dz), has_next[0]),
+            L::gather_corner(v, L::iadd(L::iadd(base, dz), dy), has_next[0]),
+        )
+    };
+    let x00 = lerp::<L>(c00.0, c00.1, f[0]);
+    let x10 = lerp::<L>(c10.0, c10.1, f[0]);
+    let x01 = lerp::<L>(c01.0, c01.1, f[0]);
+    let x11 = lerp::<L>(c11.0, c11.1, f[0]);
     let y0 = lerp::<L>(x00, x10, f[1]);
     let y1 = lerp::<L>(x01, x11, f[1]);
     let raw = lerp::<L>(y0, y1, f[2]);
@@ -469,15 +470,8 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes>(
     let b = L::iselect(gmask, base, safe);
     let (fx, fy, fz) = (f[0], f[1], f[2]);
     // SAFETY (all `pair` calls): see above.
-    // The cell's own four rows: V(0|1, dy, dz), dy, dz ∈ {0, 1}.
-    let (c00, c10, c01, c11) = unsafe {
-        (
-            pair::<L>(v, b, sy, sz, 0, 0, 0),
-            pair::<L>(v, b, sy, sz, 0, 1, 0),
-            pair::<L>(v, b, sy, sz, 0, 0, 1),
-            pair::<L>(v, b, sy, sz, 0, 1, 1),
-        )
-    };
+    // The cell's own four rows V(0|1, dy, dz), dy, dz ∈ {0, 1}, are the opacity's corners: in an
+    // interior cell every corner has its neighbour.
     // x layers −1 and 2: V(−1, ·) from the pairs at x − 1, V(2, ·) from those at x + 1.
     let (m00, m10, m01, m11) = unsafe {
         (
