@@ -168,21 +168,26 @@ unsafe impl Lanes for Avx2 {
         unsafe { _mm256_cvtepi32_ps(a) }
     }
     #[inline(always)]
-    unsafe fn gather_pair(v: &[u16], i: __m256i) -> (__m256, __m256) {
-        // SAFETY: the caller guarantees both voxels of every lane lie in `v`.
+    unsafe fn gather_pair(v: &[u16], i: __m256i, m: __m256) -> (__m256, __m256) {
+        // SAFETY: the caller guarantees both voxels of every masked lane lie in `v`.
         unsafe {
-            let w = _mm256_i32gather_epi32::<2>(v.as_ptr().cast::<i32>(), i);
+            let w = _mm256_mask_i32gather_epi32::<2>(_mm256_setzero_si256(), v.as_ptr().cast::<i32>(), i, _mm256_castps_si256(m));
             let lo = _mm256_and_si256(w, _mm256_set1_epi32(0xffff));
             (_mm256_cvtepi32_ps(lo), _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(w)))
         }
     }
     #[inline(always)]
-    unsafe fn gather_corner(v: &[u16], i: __m256i, m: __m256) -> (__m256, __m256) {
+    unsafe fn gather_corner(v: &[u16], i: __m256i, m: __m256, active: __m256) -> (__m256, __m256) {
         // SAFETY: lanes without a neighbour read the pair ending at `i` (`i ≥ 1`), the others the
         // pair starting there; the caller guarantees both lie in `v`.
         unsafe {
             let at = _mm256_add_epi32(i, Self::iselect(m, _mm256_set1_epi32(0), _mm256_set1_epi32(-1)));
-            let w = _mm256_i32gather_epi32::<2>(v.as_ptr().cast::<i32>(), at);
+            let w = _mm256_mask_i32gather_epi32::<2>(
+                _mm256_setzero_si256(),
+                v.as_ptr().cast::<i32>(),
+                at,
+                _mm256_castps_si256(active),
+            );
             let hi = _mm256_srli_epi32::<16>(w);
             let lo = Self::iselect(m, _mm256_and_si256(w, _mm256_set1_epi32(0xffff)), hi);
             (_mm256_cvtepi32_ps(lo), _mm256_cvtepi32_ps(hi))

@@ -157,21 +157,21 @@ unsafe impl Lanes for Avx512 {
         unsafe { _mm512_cvtepi32_ps(a) }
     }
     #[inline(always)]
-    unsafe fn gather_pair(v: &[u16], i: __m512i) -> (__m512, __m512) {
-        // SAFETY: the caller guarantees both voxels of every lane lie in `v`.
+    unsafe fn gather_pair(v: &[u16], i: __m512i, m: __mmask16) -> (__m512, __m512) {
+        // SAFETY: the caller guarantees both voxels of every masked lane lie in `v`.
         unsafe {
-            let w = _mm512_i32gather_epi32::<2>(i, v.as_ptr().cast::<i32>());
+            let w = _mm512_mask_i32gather_epi32::<2>(_mm512_setzero_si512(), m, i, v.as_ptr().cast::<i32>());
             let lo = _mm512_and_si512(w, _mm512_set1_epi32(0xffff));
             (_mm512_cvtepi32_ps(lo), _mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(w)))
         }
     }
     #[inline(always)]
-    unsafe fn gather_corner(v: &[u16], i: __m512i, m: __mmask16) -> (__m512, __m512) {
+    unsafe fn gather_corner(v: &[u16], i: __m512i, m: __mmask16, active: __mmask16) -> (__m512, __m512) {
         // SAFETY: lanes without a neighbour read the pair ending at `i` (`i ≥ 1`), the others the
         // pair starting there; the caller guarantees both lie in `v`.
         unsafe {
             let at = _mm512_mask_blend_epi32(m, _mm512_sub_epi32(i, _mm512_set1_epi32(1)), i);
-            let w = _mm512_i32gather_epi32::<2>(at, v.as_ptr().cast::<i32>());
+            let w = _mm512_mask_i32gather_epi32::<2>(_mm512_setzero_si512(), active, at, v.as_ptr().cast::<i32>());
             let hi = _mm512_srli_epi32::<16>(w);
             let lo = _mm512_mask_blend_epi32(m, hi, _mm512_and_si512(w, _mm512_set1_epi32(0xffff)));
             (_mm512_cvtepi32_ps(lo), _mm512_cvtepi32_ps(hi))

@@ -215,17 +215,18 @@ pub(crate) unsafe trait Lanes {
     /// Truncation towards zero.
     fn to_int(a: Self::F) -> Self::I;
     fn to_float(a: Self::I) -> Self::F;
-    /// The voxels `v[i]` and `v[i + 1]` of each lane as floats, read as one 32-bit gather.
+    /// The voxels `v[i]` and `v[i + 1]` of each lane of `m` as floats, read as one 32-bit gather
+    /// (0 in the other lanes, which read nothing).
     ///
     /// # Safety
-    /// `i + 1 < v.len()` in every lane.
-    unsafe fn gather_pair(v: &[u16], i: Self::I) -> (Self::F, Self::F);
-    /// The voxel `v[i + 1]` where `m`, else `v[i]`, and `v[i + 1]` (a cell's two x corners,
-    /// `m` = the cell has an x neighbour).
+    /// `i + 1 < v.len()` in every lane of `m`.
+    unsafe fn gather_pair(v: &[u16], i: Self::I, m: Self::M) -> (Self::F, Self::F);
+    /// A cell's two x corners in the lanes of `active`: `v[i]` and `v[i + 1]` where `m` (the cell
+    /// has an x neighbour), `v[i]` twice elsewhere.
     ///
     /// # Safety
-    /// `i + 1 < v.len()` where `m`, `1 ≤ i < v.len()` elsewhere.
-    unsafe fn gather_corner(v: &[u16], i: Self::I, m: Self::M) -> (Self::F, Self::F);
+    /// In the lanes of `active`: `i + 1 < v.len()` where `m`, `1 ≤ i < v.len()` elsewhere.
+    unsafe fn gather_corner(v: &[u16], i: Self::I, m: Self::M, active: Self::M) -> (Self::F, Self::F);
 }
 
 /// Rays of a group in lanes for [`leap`]: where each one is and how its walker counts.
@@ -375,10 +376,10 @@ fn dot<L: Lanes>(a: [L::F; 3], b: [L::F; 3]) -> L::F {
 /// # Safety
 /// Both lie inside `v` in every lane.
 #[inline(always)]
-unsafe fn pair<L: Lanes>(v: &[u16], b: L::I, sy: L::I, sz: L::I, ox: i32, oy: i32, oz: i32) -> (L::F, L::F) {
+unsafe fn pair<L: Lanes>(v: &[u16], b: L::I, m: L::M, sy: L::I, sz: L::I, ox: i32, oy: i32, oz: i32) -> (L::F, L::F) {
     let r = L::iadd(L::iadd(b, L::isplat(ox)), L::iadd(L::imul(L::isplat(oy), sy), L::imul(L::isplat(oz), sz)));
     // SAFETY: the caller's contract.
-    unsafe { L::gather_pair(v, r) }
+    unsafe { L::gather_pair(v, r, m) }
 }
 
 #[inline(always)]
@@ -431,13 +432,15 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes>(
 
     // Trilinear opacity, as `Sampler::trilinear`. Corners: a lane without an x neighbour sits on
     // the far x face, so its row index is at least 1 (dims ≥ 4) and the pair ending there exists.
+    // Lanes holding a sample of the batch.
+    let active = L::from_bits(((1u32 << batch.n.saturating_sub(at).min(L::N)) - 1) & ((1u32 << L::N) - 1));
     // SAFETY: the rows are clamped cell corners; see above.
     let (c00, c10, c01, c11) = unsafe {
         (
-            L::gather_corner(v, base, has_next[0]),
-            L::gather_corner(v, L::iadd(base, dy), has_next[0]),
-            L::gather_corner(v, L::iadd(base, dz), has_next[0]),
-            L::gather_corner(v, L::iadd(L::iadd(base, dz), dy), has_next[0]),
+            L::gather_corner(v, base, has_next[0], active),
+            L::gather_corner(v, L::iadd(base, dy), has_next[0], active),
+            L::gather_corner(v, L::iadd(base, dz), has_next[0], active),
+            L::gather_corner(v, L::iadd(L::iadd(base, dz), dy), has_next[0], active),
         )
     };
     let x00 = lerp::<L>(c00.0, c00.1, f[0]);
@@ -475,18 +478,18 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes>(
     // x layers −1 and 2: V(−1, ·) from the pairs at x − 1, V(2, ·) from those at x + 1.
     let (m00, m10, m01, m11) = unsafe {
         (
-            pair::<L>(v, b, sy, sz, -1, 0, 0).0,
-            pair::<L>(v, b, sy, sz, -1, 1, 0).0,
-            pair::<L>(v, b, sy, sz, -1, 0, 1).0,
-            pair::<L>(v, b, sy, sz, -1, 1, 1).0,
+            pair::<L>(v, b, gmask, sy, sz, -1, 0, 0).0,
+            pair::<L>(v, b, gmask, sy, sz, -1, 1, 0).0,
+            pair::<L>(v, b, gmask, sy, sz, -1, 0, 1).0,
+            pair::<L>(v, b, gmask, sy, sz, -1, 1, 1).0,
         )
     };
     let (p00, p10, p01, p11) = unsafe {
         (
-            pair::<L>(v, b, sy, sz, 1, 0, 0).1,
-            pair::<L>(v, b, sy, sz, 1, 1, 0).1,
-            pair::<L>(v, b, sy, sz, 1, 0, 1).1,
-            pair::<L>(v, b, sy, sz, 1, 1, 1).1,
+            pair::<L>(v, b, gmask, sy, sz, 1, 0, 0).1,
+            pair::<L>(v, b, gmask, sy, sz, 1, 1, 0).1,
+            pair::<L>(v, b, gmask, sy, sz, 1, 0, 1).1,
+            pair::<L>(v, b, gmask, sy, sz, 1, 1, 1).1,
         )
     };
     // x layers: lerp(lerp(V(k,0,0), V(k,1,0), fy), lerp(V(k,0,1), V(k,1,1), fy), fz).
@@ -500,10 +503,10 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes>(
     // y layers: lerp(lerp(V(0,k,0), V(0,k,1), fz), lerp(V(1,k,0), V(1,k,1), fz), fx).
     let (ym0, ym1, yp0, yp1) = unsafe {
         (
-            pair::<L>(v, b, sy, sz, 0, -1, 0),
-            pair::<L>(v, b, sy, sz, 0, -1, 1),
-            pair::<L>(v, b, sy, sz, 0, 2, 0),
-            pair::<L>(v, b, sy, sz, 0, 2, 1),
+            pair::<L>(v, b, gmask, sy, sz, 0, -1, 0),
+            pair::<L>(v, b, gmask, sy, sz, 0, -1, 1),
+            pair::<L>(v, b, gmask, sy, sz, 0, 2, 0),
+            pair::<L>(v, b, gmask, sy, sz, 0, 2, 1),
         )
     };
     let gy = axis::<L>(
@@ -516,10 +519,10 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes>(
     // z layers: lerp(lerp(V(0,0,k), V(1,0,k), fx), lerp(V(0,1,k), V(1,1,k), fx), fy).
     let (zm0, zm1, zp0, zp1) = unsafe {
         (
-            pair::<L>(v, b, sy, sz, 0, 0, -1),
-            pair::<L>(v, b, sy, sz, 0, 1, -1),
-            pair::<L>(v, b, sy, sz, 0, 0, 2),
-            pair::<L>(v, b, sy, sz, 0, 1, 2),
+            pair::<L>(v, b, gmask, sy, sz, 0, 0, -1),
+            pair::<L>(v, b, gmask, sy, sz, 0, 1, -1),
+            pair::<L>(v, b, gmask, sy, sz, 0, 0, 2),
+            pair::<L>(v, b, gmask, sy, sz, 0, 1, 2),
         )
     };
     let gz = axis::<L>(
