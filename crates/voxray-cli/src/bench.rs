@@ -27,7 +27,7 @@ pub struct BenchCmd {
     json: bool,
     /// Also measure the resampling bound: the reference method's reads and interpolations alone
     /// (no shading, compositing or early termination) against the full reference kernel with early
-    /// termination off, both in ns per sample per core.
+    /// termination off, both in ns per sample per core, both on the --simd path.
     #[arg(long)]
     bound: bool,
 }

@@ -673,11 +673,42 @@ impl<'a> Kernel<'a> {
     /// gradient — the reads and interpolations the reference method does, without shading,
     /// compositing or early termination. Returns (samples, a checksum that keeps the work alive).
     pub fn resample_only(&self, ray: &Ray) -> (u64, f32) {
+        self.resample_ray(ray, &mut Scratch::default())
+    }
+
+    /// [`Kernel::resample_only`] with the kernel's lane path: 16 samples at a time in SIMD lanes
+    /// where the kernel has them.
+    pub(crate) fn resample_ray(&self, ray: &Ray, scratch: &mut Scratch) -> (u64, f32) {
         let (m, b) = self.index_from_scene;
         let (origin, dir) = (m * ray.origin + b, m * ray.dir);
         let Some((k0, k1)) = self.sample_range(origin, dir, ray) else { return (0, 0.0) };
         let (o, d, step) = (origin.as_vec3(), dir.as_vec3(), self.step as f32);
         let mut sum = 0.0f32;
+        if let Some(ctx) = &self.lanes {
+            let mut k = k0;
+            while k <= k1 {
+                let batch = &mut scratch.batch;
+                batch.n = 0;
+                while k <= k1 && batch.n < LANES {
+                    batch.push(o + d * (k as f32 * step), Vec3::ZERO);
+                    k += 1;
+                }
+                if lanes::resample(self.simd, ctx, &scratch.batch, &mut scratch.out) {
+                    for i in 0..scratch.batch.n {
+                        sum += scratch.out.alpha[i] + scratch.out.diffuse[0][i];
+                    }
+                    continue;
+                }
+                for i in 0..scratch.batch.n {
+                    let p = Vec3::new(scratch.batch.p[0][i], scratch.batch.p[1][i], scratch.batch.p[2][i]);
+                    let alpha = self.sampler.opacity(p);
+                    if alpha > 0.0 {
+                        sum += alpha + self.sampler.gradient(p).x;
+                    }
+                }
+            }
+            return ((k1 - k0 + 1) as u64, sum);
+        }
         for k in k0..=k1 {
             let p = o + d * (k as f32 * step);
             let alpha = self.sampler.opacity(p);

@@ -245,7 +245,8 @@ pub fn render(scene: &Scene, camera: &Camera, width: usize, height: usize) -> Fr
 
 /// The bound a render cannot beat: the same rays and sample positions as the reference method,
 /// doing only the voxel reads and interpolation a sample needs (the 8-voxel trilinear gather and,
-/// where opacity is non-zero, the gradient taps), in the same tiles and threads. Returns
+/// where opacity is non-zero, the gradient taps), in the same tiles and threads, and in the SIMD
+/// lanes the scene's settings choose (16 consecutive samples of a ray at a time). Returns
 /// (samples, milliseconds).
 pub fn resample_bound(scene: &Scene, camera: &Camera, width: usize, height: usize) -> (u64, f64) {
     let start = Instant::now();
@@ -258,9 +259,10 @@ pub fn resample_bound(scene: &Scene, camera: &Camera, width: usize, height: usiz
         .map(|t| {
             let (x0, y0) = ((t % tiles_x) * TILE, (t / tiles_x) * TILE);
             let (mut n, mut sum) = (0u64, 0.0f32);
+            let mut scratch = march::Scratch::default();
             for y in y0..(y0 + TILE).min(height) {
                 for x in x0..(x0 + TILE).min(width) {
-                    let (k, s) = kernel.resample_only(&pixels.ray(x, y));
+                    let (k, s) = kernel.resample_ray(&pixels.ray(x, y), &mut scratch);
                     n += k;
                     sum += s;
                 }

@@ -171,7 +171,12 @@ unsafe impl Lanes for Avx2 {
     unsafe fn gather_pair(v: &[u16], i: __m256i, m: __m256) -> (__m256, __m256) {
         // SAFETY: the caller guarantees both voxels of every masked lane lie in `v`.
         unsafe {
-            let w = _mm256_mask_i32gather_epi32::<2>(_mm256_setzero_si256(), v.as_ptr().cast::<i32>(), i, _mm256_castps_si256(m));
+            let w = _mm256_mask_i32gather_epi32::<2>(
+                _mm256_setzero_si256(),
+                v.as_ptr().cast::<i32>(),
+                i,
+                _mm256_castps_si256(m),
+            );
             let lo = _mm256_and_si256(w, _mm256_set1_epi32(0xffff));
             (_mm256_cvtepi32_ps(lo), _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(w)))
         }
@@ -205,7 +210,7 @@ pub(super) unsafe fn evaluate(ctx: &LaneContext, view: [f32; 3], batch: &Batch, 
     let mut at = 0;
     while at < batch.n {
         // SAFETY: AVX2 is enabled here; the caller vouches for `ctx`.
-        unsafe { evaluate_lanes::<Avx2>(ctx, view, batch, at, out) };
+        unsafe { evaluate_lanes::<Avx2, true>(ctx, view, batch, at, out) };
         at += Avx2::N;
     }
 }
@@ -227,5 +232,19 @@ pub(super) unsafe fn leap(
             // SAFETY: AVX2 is enabled here; the caller vouches for `ctx`.
             unsafe { leap_lanes::<Avx2>(ctx, lanes, at, live, fetches, stop) };
         }
+    }
+}
+
+/// [`super::resample`].
+///
+/// # Safety
+/// The CPU has AVX2; `ctx` satisfies [`LaneContext::supports`].
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn resample(ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) {
+    let mut at = 0;
+    while at < batch.n {
+        // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
+        unsafe { evaluate_lanes::<Avx2, false>(ctx, [0.0; 3], batch, at, out) };
+        at += Avx2::N;
     }
 }

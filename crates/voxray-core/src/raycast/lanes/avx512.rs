@@ -187,7 +187,7 @@ unsafe impl Lanes for Avx512 {
 pub(super) unsafe fn evaluate(ctx: &LaneContext, view: [f32; 3], batch: &Batch, out: &mut Evaluated) {
     out.scalar = 0;
     // SAFETY: AVX-512F is enabled here; the caller vouches for `ctx`.
-    unsafe { evaluate_lanes::<Avx512>(ctx, view, batch, 0, out) };
+    unsafe { evaluate_lanes::<Avx512, true>(ctx, view, batch, 0, out) };
 }
 
 /// [`super::leap`], 16 lanes at once.
@@ -204,4 +204,18 @@ pub(super) unsafe fn leap(
 ) {
     // SAFETY: AVX-512F is enabled here; the caller vouches for `ctx`.
     unsafe { leap_lanes::<Avx512>(ctx, lanes, 0, live, fetches, stop) };
+}
+
+/// [`super::resample`].
+///
+/// # Safety
+/// The CPU has AVX-512F; `ctx` satisfies [`LaneContext::supports`].
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn resample(ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) {
+    let mut at = 0;
+    while at < batch.n {
+        // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
+        unsafe { evaluate_lanes::<Avx512, false>(ctx, [0.0; 3], batch, at, out) };
+        at += Avx512::N;
+    }
 }

@@ -158,6 +158,27 @@ pub(crate) fn evaluate(simd: Simd, ctx: &LaneContext, view: [f32; 3], batch: &Ba
     }
 }
 
+/// The resampling work alone (the bound of `voxray bench --bound`): opacity and, where it is
+/// non-zero, the index-space gradient (in `out.diffuse`), without shading. Returns false when the
+/// path is not compiled in.
+pub(crate) fn resample(simd: Simd, ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) -> bool {
+    match simd {
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2 => {
+            // SAFETY: `simd` was resolved against the running CPU's features.
+            unsafe { avx2::resample(ctx, batch, out) };
+            true
+        }
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => {
+            // SAFETY: as above.
+            unsafe { avx512::resample(ctx, batch, out) };
+            true
+        }
+        _ => false,
+    }
+}
+
 /// The vector operations the lanes need. Implementations wrap one instruction set's intrinsics; every
 /// method is `#[inline(always)]` so that it compiles inside the `#[target_feature]` entry point.
 ///
@@ -401,7 +422,7 @@ fn axis<L: Lanes>(m1: L::F, c0: L::F, c1: L::F, c2: L::F, t: L::F) -> L::F {
 /// Runs with `L`'s instruction set; `ctx` satisfies [`LaneContext::supports`] and its `opacity` has
 /// `dims` voxels.
 #[inline(always)]
-pub(crate) unsafe fn evaluate_lanes<L: Lanes>(
+pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     ctx: &LaneContext,
     view: [f32; 3],
     batch: &Batch,
@@ -534,6 +555,13 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes>(
     );
     let inv = L::splat(1.0 / OPACITY_ONE);
     let g = [L::mul(gx, inv), L::mul(gy, inv), L::mul(gz, inv)];
+    if !SHADE {
+        // The resampling bound: the index-space gradient, unshaded.
+        for (c, g) in g.iter().enumerate() {
+            L::store(*g, &mut out.diffuse[c], at);
+        }
+        return;
+    }
     // Scene space, as `Mat3 * Vec3`: x_axis·gx + y_axis·gy + z_axis·gz.
     let m = &ctx.to_scene;
     let mut gs = [zero; 3];
