@@ -186,9 +186,12 @@ impl Coding {
             (Encoder::Dir26, Some(start)) => edc::brute::encode(opacity, start, bound, edc::brute::Directions::Axes26),
             _ => vec![0u8; op.len()],
         };
+        // Every encoder's distances are capped at the volume's longest edge (no ray segment inside it
+        // is longer), so that they compare alike.
+        let cap = edc::brute::coherence_cap(dims);
         let codes: Vec<u8> = (0..op.len())
             .into_par_iter()
-            .map(|i| if op[i] == 0 { leap[i].min(MAX_DISTANCE) } else { NON_EMPTY | coherence[i].min(MAX_DISTANCE) })
+            .map(|i| if op[i] == 0 { leap[i].min(MAX_DISTANCE) } else { NON_EMPTY | coherence[i].min(cap) })
             .collect();
         let edc_ms = t.elapsed().as_secs_f64() * 1e3;
         let (non_empty, sum) = codes

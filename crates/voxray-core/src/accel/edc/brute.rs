@@ -127,6 +127,12 @@ fn distance_passes(field: &Field, a: [i64; 3], d: i64, limit: f32, dirs: Directi
     }
 }
 
+/// The largest useful coherence distance in a volume of `dims`: its longest edge in voxels (at
+/// least 1, at most [`MAX_DISTANCE`]).
+pub(crate) fn coherence_cap(dims: [usize; 3]) -> u8 {
+    (dims.iter().copied().max().unwrap_or(1).saturating_sub(1)).clamp(1, MAX_DISTANCE as usize) as u8
+}
+
 /// Coherence distances of every non-empty voxel; `inside` is each voxel's distance to the nearest
 /// empty voxel (the start of the search).
 pub fn encode(opacity: &OpacityVolume, inside: &[u8], err_max: f64, dirs: Directions) -> Vec<u8> {
@@ -136,6 +142,9 @@ pub fn encode(opacity: &OpacityVolume, inside: &[u8], err_max: f64, dirs: Direct
     let op = opacity.opacity();
     let limit = err_max as f32;
     let mut out = vec![1u8; op.len()];
+    // No segment inside the volume is longer (chessboard) than its largest edge: where nothing empty
+    // is near (`inside` is then unbounded) the search starts there, not at MAX_DISTANCE.
+    let longest = coherence_cap(opacity.dims()) as i64;
     out.par_chunks_mut(plane).enumerate().for_each(|(z, slab)| {
         for y in 0..ny {
             for x in 0..nx {
@@ -163,7 +172,7 @@ pub fn encode(opacity: &OpacityVolume, inside: &[u8], err_max: f64, dirs: Direct
                         }
                     }
                 }
-                let mut d = inside[i].min(neighbour.saturating_add(1)).min(MAX_DISTANCE) as i64;
+                let mut d = (inside[i].min(neighbour.saturating_add(1)).min(MAX_DISTANCE) as i64).min(longest);
                 let a = [x as i64, y as i64, z as i64];
                 while d > 1 && !distance_passes(&field, a, d, limit, dirs) {
                     d -= 1;
