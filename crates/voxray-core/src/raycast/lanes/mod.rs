@@ -397,7 +397,7 @@ fn dot<L: Lanes>(a: [L::F; 3], b: [L::F; 3]) -> L::F {
 /// # Safety
 /// Both lie inside `v` in every lane.
 #[inline(always)]
-unsafe fn pair<L: Lanes>(v: &[u16], b: L::I, m: L::M, sy: L::I, sz: L::I, ox: i32, oy: i32, oz: i32) -> (L::F, L::F) {
+unsafe fn pair<L: Lanes>(v: &[u16], b: L::I, m: L::M, sy: L::I, sz: L::I, [ox, oy, oz]: [i32; 3]) -> (L::F, L::F) {
     let r = L::iadd(L::iadd(b, L::isplat(ox)), L::iadd(L::imul(L::isplat(oy), sy), L::imul(L::isplat(oz), sz)));
     // SAFETY: the caller's contract.
     unsafe { L::gather_pair(v, r, m) }
@@ -499,18 +499,18 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     // x layers −1 and 2: V(−1, ·) from the pairs at x − 1, V(2, ·) from those at x + 1.
     let (m00, m10, m01, m11) = unsafe {
         (
-            pair::<L>(v, b, gmask, sy, sz, -1, 0, 0).0,
-            pair::<L>(v, b, gmask, sy, sz, -1, 1, 0).0,
-            pair::<L>(v, b, gmask, sy, sz, -1, 0, 1).0,
-            pair::<L>(v, b, gmask, sy, sz, -1, 1, 1).0,
+            pair::<L>(v, b, gmask, sy, sz, [-1, 0, 0]).0,
+            pair::<L>(v, b, gmask, sy, sz, [-1, 1, 0]).0,
+            pair::<L>(v, b, gmask, sy, sz, [-1, 0, 1]).0,
+            pair::<L>(v, b, gmask, sy, sz, [-1, 1, 1]).0,
         )
     };
     let (p00, p10, p01, p11) = unsafe {
         (
-            pair::<L>(v, b, gmask, sy, sz, 1, 0, 0).1,
-            pair::<L>(v, b, gmask, sy, sz, 1, 1, 0).1,
-            pair::<L>(v, b, gmask, sy, sz, 1, 0, 1).1,
-            pair::<L>(v, b, gmask, sy, sz, 1, 1, 1).1,
+            pair::<L>(v, b, gmask, sy, sz, [1, 0, 0]).1,
+            pair::<L>(v, b, gmask, sy, sz, [1, 1, 0]).1,
+            pair::<L>(v, b, gmask, sy, sz, [1, 0, 1]).1,
+            pair::<L>(v, b, gmask, sy, sz, [1, 1, 1]).1,
         )
     };
     // x layers: lerp(lerp(V(k,0,0), V(k,1,0), fy), lerp(V(k,0,1), V(k,1,1), fy), fz).
@@ -524,10 +524,10 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     // y layers: lerp(lerp(V(0,k,0), V(0,k,1), fz), lerp(V(1,k,0), V(1,k,1), fz), fx).
     let (ym0, ym1, yp0, yp1) = unsafe {
         (
-            pair::<L>(v, b, gmask, sy, sz, 0, -1, 0),
-            pair::<L>(v, b, gmask, sy, sz, 0, -1, 1),
-            pair::<L>(v, b, gmask, sy, sz, 0, 2, 0),
-            pair::<L>(v, b, gmask, sy, sz, 0, 2, 1),
+            pair::<L>(v, b, gmask, sy, sz, [0, -1, 0]),
+            pair::<L>(v, b, gmask, sy, sz, [0, -1, 1]),
+            pair::<L>(v, b, gmask, sy, sz, [0, 2, 0]),
+            pair::<L>(v, b, gmask, sy, sz, [0, 2, 1]),
         )
     };
     let gy = axis::<L>(
@@ -540,10 +540,10 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     // z layers: lerp(lerp(V(0,0,k), V(1,0,k), fx), lerp(V(0,1,k), V(1,1,k), fx), fy).
     let (zm0, zm1, zp0, zp1) = unsafe {
         (
-            pair::<L>(v, b, gmask, sy, sz, 0, 0, -1),
-            pair::<L>(v, b, gmask, sy, sz, 0, 1, -1),
-            pair::<L>(v, b, gmask, sy, sz, 0, 0, 2),
-            pair::<L>(v, b, gmask, sy, sz, 0, 1, 2),
+            pair::<L>(v, b, gmask, sy, sz, [0, 0, -1]),
+            pair::<L>(v, b, gmask, sy, sz, [0, 1, -1]),
+            pair::<L>(v, b, gmask, sy, sz, [0, 0, 2]),
+            pair::<L>(v, b, gmask, sy, sz, [0, 1, 2]),
         )
     };
     let gz = axis::<L>(
