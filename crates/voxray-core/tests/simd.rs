@@ -1,5 +1,6 @@
 //! The SIMD sample lanes against the scalar kernel: every path this CPU has gives the same image
-//! bytes and the same statistics as `Simd::Scalar`, for every method, both projections, point and
+//! bytes and the same sample counts as `Simd::Scalar` (which casts rays one sample at a time,
+//! without the batches), for every method, both projections, point and
 //! directional lights, colour by opacity and per voxel, and volumes small enough that many samples
 //! fall in border cells (which the lanes hand back to the scalar code).
 
@@ -69,8 +70,11 @@ impl Case {
         for simd in simd_paths() {
             let f = self.render(RenderSettings { simd, ..base }, az, el, perspective, size);
             prop_assert!(f.image == scalar.image, "{} image differs from scalar", simd.name());
+            // Time, and what the batched walk does ahead of an early termination, differ by path.
             let strip = |mut s: voxray_core::raycast::Stats| {
                 s.time_ms = 0.0;
+                s.fetches = 0;
+                s.evaluated = 0;
                 s
             };
             prop_assert_eq!(strip(f.stats), strip(scalar.stats), "{} statistics differ", simd.name());

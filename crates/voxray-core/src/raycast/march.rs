@@ -554,6 +554,72 @@ impl<'a> Kernel<'a> {
         [c.x, c.y, c.z, 1.0 - acc.transparency]
     }
 
+    /// One sample, counted (the scalar path evaluates exactly what it composites).
+    #[inline]
+    fn sample_counted(&self, walk: &RayWalk, k: i64, stats: &mut Stats) -> Sample {
+        let (p, pos) = walk.at(k);
+        let s = self.sample(p, pos, -walk.d_scene);
+        stats.samples += 1;
+        stats.evaluated += 1;
+        stats.shaded += (s.alpha > 0.0) as u64;
+        s
+    }
+
+    /// Casts one ray one sample at a time: the scalar path, without batches (the same samples,
+    /// composited in the same order, as [`Kernel::cast_group`]).
+    pub(crate) fn cast_one(&self, ray: &Ray, stats: &mut Stats) -> [f32; 4] {
+        let Some(w) = self.begin(ray, stats) else {
+            return [self.background.x, self.background.y, self.background.z, 0.0];
+        };
+        let mut acc = Accumulator { color: Vec3::ZERO, transparency: 1.0 };
+        // The far end of the last coherent segment, reused as the next one's start (`sampleBuffered`).
+        let mut buffered: Option<(i64, Sample)> = None;
+        let mut k = w.k;
+        'ray: while k <= w.k1 {
+            let interval = match &w.walker {
+                Some(walker) => {
+                    stats.fetches += 1;
+                    walker.at(w.at(k).0, k, w.k1)
+                }
+                None => Interval::Dense { end: w.k1 + 1 },
+            };
+            let start = match buffered.take() {
+                Some((bk, s)) if bk == k => Some(s),
+                _ => None,
+            };
+            match interval {
+                Interval::Empty { end } => k = end,
+                Interval::Dense { end } => {
+                    for j in k..end {
+                        let s = match (j == k, start) {
+                            (true, Some(s)) => s,
+                            _ => self.sample_counted(&w, j, stats),
+                        };
+                        stats.composited += 1;
+                        if s.alpha > 0.0 && self.composite(&mut acc, s.alpha, &s.shading, s.color) {
+                            stats.terminated += 1;
+                            break 'ray;
+                        }
+                    }
+                    k = end;
+                }
+                Interval::Coherent { end } => {
+                    let s0 = start.unwrap_or_else(|| self.sample_counted(&w, k, stats));
+                    let s1 = self.sample_counted(&w, end, stats);
+                    stats.segments += 1;
+                    stats.composited += (end - k) as u64;
+                    if self.composite_segment(&mut acc, &s0, &s1, end - k) {
+                        stats.terminated += 1;
+                        break;
+                    }
+                    buffered = Some((end, s1));
+                    k = end;
+                }
+            }
+        }
+        self.pixel(&acc)
+    }
+
     /// Casts up to [`GROUP`] rays side by side; writes each one's RGB (background composited) and
     /// accumulated opacity to `pixels`.
     ///

@@ -101,7 +101,8 @@ pub struct Stats {
     pub shaded: u64,
     /// Rays stopped by early termination.
     pub terminated: u64,
-    /// Coding-array reads (distance fetches).
+    /// Coding-array reads (distance fetches). The SIMD paths walk a batch ahead of compositing, so
+    /// after an early termination they count reads the scalar path never makes.
     pub fetches: u64,
     /// Coherent segments composited.
     pub segments: u64,
@@ -297,6 +298,13 @@ pub fn render_with_progress(
             let mut stats = Stats::default();
             let mut scratch: [march::Scratch; march::GROUP] = Default::default();
             let mut px = vec![[0.0f32; 4]; (x1 - x0) * (y1 - y0)];
+            if kernel.simd() == Simd::Scalar {
+                for (q, out) in px.iter_mut().enumerate() {
+                    *out = kernel.cast_one(&pixels.ray(x0 + q % (x1 - x0), y0 + q / (x1 - x0)), &mut stats);
+                }
+                progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+                return (px, stats);
+            }
             let mut rays = Vec::with_capacity(march::GROUP);
             for (i, chunk) in px.chunks_mut(march::GROUP).enumerate() {
                 rays.clear();
