@@ -136,6 +136,22 @@ pub struct PixelRays {
 }
 
 impl PixelRays {
+    /// Where a scene point appears in the image, in pixel units (pixel `(px, py)`'s ray passes
+    /// through `(px, py)`), or `None` for a point at or behind the eye of a perspective camera.
+    pub fn project(&self, x: DVec3) -> Option<[f64; 2]> {
+        let v = x - self.eye;
+        let (sx, sy) = if self.perspective {
+            let z = v.dot(self.forward);
+            if z <= 1e-9 {
+                return None;
+            }
+            (v.dot(self.right) / (z * self.half * self.aspect), v.dot(self.up) / (z * self.half))
+        } else {
+            (v.dot(self.right) / (self.half * self.aspect), v.dot(self.up) / self.half)
+        };
+        Some([(sx + 1.0) * 0.5 * self.width - 0.5, (1.0 - sy) * 0.5 * self.height - 0.5])
+    }
+
     /// The ray through pixel centre `(px + 0.5, py + 0.5)` (row 0 at the top), with its clipping
     /// range `[t_near, t_far]` along it.
     pub fn ray(&self, px: usize, py: usize) -> Ray {

@@ -548,6 +548,11 @@ impl<'a> Kernel<'a> {
         walk.k > walk.k1
     }
 
+    /// The pixel of a ray that misses the volume.
+    pub(crate) fn miss(&self) -> [f32; 4] {
+        [self.background.x, self.background.y, self.background.z, 0.0]
+    }
+
     /// The pixel of a finished ray: RGB over the background, and the accumulated opacity.
     fn pixel(&self, acc: &Accumulator) -> [f32; 4] {
         let c = acc.color + self.background * acc.transparency;

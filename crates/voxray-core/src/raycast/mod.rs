@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::accel::Coding;
 pub use crate::accel::intervals::Method;
-use crate::camera::{Camera, Placement};
+use crate::camera::{Camera, PixelRays, Placement};
 use crate::image::{Image, luminance};
 use crate::shade::{Light, Material, Shader};
 use crate::transfer::OpacityVolume;
@@ -161,6 +161,8 @@ pub struct Scene<'a> {
     voxel_length: f64,
     center_in_scene: DVec3,
     radius_in_scene: f64,
+    /// The corners of the volume's box in the scene.
+    corners: [DVec3; 8],
     shader: Shader,
     settings: RenderSettings,
 }
@@ -187,16 +189,15 @@ impl<'a> Scene<'a> {
         let index_from_scene = scene_from_index.inverse();
         let offset = -(index_from_scene * (scene_from_world * geometry.origin + scene_offset));
         let center_in_scene = scene_from_world * center_in_world + scene_offset;
-        let radius_in_scene = (0..8)
-            .map(|k| {
-                let c = DVec3::new(
-                    if k & 1 != 0 { extent.x } else { 0.0 },
-                    if k & 2 != 0 { extent.y } else { 0.0 },
-                    if k & 4 != 0 { extent.z } else { 0.0 },
-                );
-                (scene_from_index * c + (scene_from_world * geometry.origin + scene_offset)).distance(center_in_scene)
-            })
-            .fold(0.0, f64::max);
+        let corners: [DVec3; 8] = std::array::from_fn(|k| {
+            let c = DVec3::new(
+                if k & 1 != 0 { extent.x } else { 0.0 },
+                if k & 2 != 0 { extent.y } else { 0.0 },
+                if k & 4 != 0 { extent.z } else { 0.0 },
+            );
+            scene_from_index * c + (scene_from_world * geometry.origin + scene_offset)
+        });
+        let radius_in_scene = corners.iter().map(|c| c.distance(center_in_scene)).fold(0.0, f64::max);
         let m = index_from_scene.as_mat3();
         Scene {
             opacity,
@@ -206,6 +207,7 @@ impl<'a> Scene<'a> {
             voxel_length: geometry.voxel_length() * placement.scale.abs(),
             center_in_scene,
             radius_in_scene,
+            corners,
             shader: Shader::new(lights, material, center_in_scene),
             settings,
         }
@@ -238,6 +240,32 @@ impl<'a> Scene<'a> {
 
 /// Edge of the square pixel tiles handed to threads.
 const TILE: usize = 16;
+
+/// The pixels whose rays can meet the volume's box: the rectangle around its projected corners,
+/// two pixels wider on every side for rounding, as `[x0, y0, x1, y1)`; the whole image when a
+/// corner is at or behind a perspective eye. A ray outside it misses the box, since every point
+/// of the box projects into the corners' convex hull.
+fn footprint(scene: &Scene, pixels: &PixelRays, width: usize, height: usize) -> [usize; 4] {
+    let all = [0, 0, width, height];
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for c in &scene.corners {
+        let Some(p) = pixels.project(*c) else { return all };
+        for a in 0..2 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    if !(lo[0].is_finite() && lo[1].is_finite() && hi[0].is_finite() && hi[1].is_finite()) {
+        return all;
+    }
+    let clamp = |v: f64, n: usize| v.clamp(0.0, n as f64) as usize;
+    [
+        clamp(lo[0].floor() - 2.0, width),
+        clamp(lo[1].floor() - 2.0, height),
+        clamp(hi[0].ceil() + 3.0, width),
+        clamp(hi[1].ceil() + 3.0, height),
+    ]
+}
 
 /// Renders `scene` seen by `camera` into a `width × height` image.
 pub fn render(scene: &Scene, camera: &Camera, width: usize, height: usize) -> Frame {
@@ -290,6 +318,7 @@ pub fn render_with_progress(
     let done = AtomicUsize::new(0);
     let kernel = march::Kernel::new(scene);
     let pixels = camera.pixels(width, height);
+    let [fx0, fy0, fx1, fy1] = footprint(scene, &pixels, width, height);
     let tiles: Vec<(Vec<[f32; 4]>, Stats)> = (0..total)
         .into_par_iter()
         .map(|t| {
@@ -297,23 +326,30 @@ pub fn render_with_progress(
             let (x1, y1) = ((x0 + TILE).min(width), (y0 + TILE).min(height));
             let mut stats = Stats::default();
             let mut scratch: [march::Scratch; march::GROUP] = Default::default();
-            let mut px = vec![[0.0f32; 4]; (x1 - x0) * (y1 - y0)];
-            if kernel.simd() == Simd::Scalar {
-                for (q, out) in px.iter_mut().enumerate() {
-                    *out = kernel.cast_one(&pixels.ray(x0 + q % (x1 - x0), y0 + q / (x1 - x0)), &mut stats);
-                }
-                progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
-                return (px, stats);
-            }
+            // Pixels outside the footprint miss the volume: background, without a ray.
+            let mut px = vec![kernel.miss(); (x1 - x0) * (y1 - y0)];
+            let (cx0, cx1) = (x0.max(fx0), x1.min(fx1));
             let mut rays = Vec::with_capacity(march::GROUP);
-            for (i, chunk) in px.chunks_mut(march::GROUP).enumerate() {
-                rays.clear();
-                for j in 0..chunk.len() {
-                    let q = i * march::GROUP + j;
-                    rays.push(pixels.ray(x0 + q % (x1 - x0), y0 + q / (x1 - x0)));
+            for y in y0.max(fy0)..y1.min(fy1) {
+                if cx0 >= cx1 {
+                    break;
                 }
-                kernel.cast_group(&rays, &mut stats, &mut scratch, chunk);
+                let row = &mut px[(y - y0) * (x1 - x0)..][..x1 - x0];
+                let inside = &mut row[cx0 - x0..cx1 - x0];
+                if kernel.simd() == Simd::Scalar {
+                    for (i, out) in inside.iter_mut().enumerate() {
+                        *out = kernel.cast_one(&pixels.ray(cx0 + i, y), &mut stats);
+                    }
+                    continue;
+                }
+                for (c, chunk) in inside.chunks_mut(march::GROUP).enumerate() {
+                    rays.clear();
+                    rays.extend((0..chunk.len()).map(|j| pixels.ray(cx0 + c * march::GROUP + j, y)));
+                    kernel.cast_group(&rays, &mut stats, &mut scratch, chunk);
+                }
             }
+            // Every pixel is a ray cast (`begin` counted those inside again).
+            stats.rays = px.len() as u64;
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
             (px, stats)
         })
@@ -339,4 +375,55 @@ pub fn render_with_progress(
     }
     stats.time_ms = start.elapsed().as_secs_f64() * 1e3;
     Frame { image, stats }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::camera::Projection;
+
+    /// Every pixel left out of the footprint has a ray that misses the volume's box, for cameras
+    /// near and far, perspective and orthographic, with the box off-centre.
+    #[test]
+    fn pixels_outside_the_footprint_miss_the_box() {
+        let dims = [9, 6, 13];
+        let o = OpacityVolume::from_parts(
+            dims,
+            vec![1000; 9 * 6 * 13],
+            crate::transfer::VoxelColor::ByOpacity { semi: [1.0; 3], opaque: [1.0; 3] },
+        );
+        let v = crate::Volume::from_scalars(dims, crate::Scalars::U8(vec![0; 9 * 6 * 13])).unwrap();
+        let scene =
+            Scene::new(&o, &v.geometry(), &Placement::default(), &[], &Material::default(), RenderSettings::default());
+        let kernel = march::Kernel::new(&scene);
+        let (w, h) = (61, 47);
+        let mut culled = 0;
+        for (az, el, zoom, perspective) in
+            [(30.0, 20.0, 1.0, true), (200.0, -60.0, 3.0, true), (90.0, 10.0, 0.4, false), (10.0, 85.0, 2.0, false)]
+        {
+            let p = if perspective {
+                Projection::Perspective { fov_y_deg: 40.0 }
+            } else {
+                Projection::Orthographic { height: 1.0 }
+            };
+            let mut cam = Camera::orbit(scene.center(), scene.radius(), az, el, zoom, p);
+            cam.target += DVec3::new(0.3, -0.2, 0.1) * scene.radius();
+            let pixels = cam.pixels(w, h);
+            let [x0, y0, x1, y1] = footprint(&scene, &pixels, w, h);
+            for y in 0..h {
+                for x in 0..w {
+                    if (x0..x1).contains(&x) && (y0..y1).contains(&y) {
+                        continue;
+                    }
+                    culled += 1;
+                    assert!(
+                        kernel.range(&pixels.ray(x, y)).is_none(),
+                        "pixel ({x}, {y}) outside {x0}..{x1} × {y0}..{y1} meets the box"
+                    );
+                }
+            }
+        }
+        assert!(culled > 1000, "the footprint culled only {culled} pixels");
+    }
 }
