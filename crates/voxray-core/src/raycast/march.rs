@@ -14,7 +14,7 @@ use super::lanes::{self, Batch, Evaluated, LANES, LaneContext, LeapContext, Leap
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
 use crate::accel::Bricks;
-use crate::accel::intervals::{FIXED, Interval, Method, Walker};
+use crate::accel::intervals::{Interval, Method, Walker};
 use crate::camera::Ray;
 use crate::shade::{Shader, Shading};
 use crate::transfer::VoxelColor;
@@ -199,7 +199,15 @@ impl RayWalk<'_> {
     }
 }
 
-/// Per-thread scratch of [`Kernel::cast_group`]: the batch of positions and what the lanes made of them.
+/// Per-thread scratch of [`Kernel::cast_group`]: one [`Scratch`] per ray of a group, and the
+/// group's walker lanes. Made once per thread, not per tile.
+#[derive(Default)]
+pub(crate) struct GroupScratch {
+    rays: [Scratch; GROUP],
+    leap: LeapLanes,
+}
+
+/// Per-ray scratch of [`Kernel::cast_group`]: the batch of positions and what the lanes made of them.
 #[derive(Default)]
 pub(crate) struct Scratch {
     batch: Batch,
@@ -231,7 +239,8 @@ pub struct Kernel<'a> {
     /// Accumulated opacity at which a ray stops; above 1 means never.
     termination: f32,
     background: Vec3,
-    /// The resolved lane path, and its inputs when the lanes can take this scene.
+    /// The lane path taken: scalar unless the CPU has the asked one (or a narrower one) and the
+    /// lanes can take this scene; its inputs.
     simd: Simd,
     lanes: Option<LaneContext<'a>>,
     /// The coding array for walkers in SIMD lanes, where the lane path has them.
@@ -249,6 +258,26 @@ impl<'a> Kernel<'a> {
             "method {} needs a coding array: Scene::with_coding",
             s.method.name()
         );
+        // The lanes where the CPU and the scene allow them; the scalar path otherwise.
+        let lanes = match s.simd.resolve() {
+            Simd::Scalar => None,
+            _ => Self::lane_context(scene),
+        };
+        let simd = if lanes.is_some() { s.simd.resolve() } else { Simd::Scalar };
+        // Walkers in lanes for the accelerated methods, where the codes fit 32-bit offsets.
+        let leap = match (s.method, codes, &lanes) {
+            (Method::Old | Method::New, Some((codes, bricks)), Some(_)) if codes.len() < i32::MAX as usize / 2 => {
+                let (row, slice) = bricks.strides();
+                Some(LeapContext {
+                    codes,
+                    brick_row: row as i32,
+                    brick_slice: slice as i32,
+                    max: [(d[0] - 1) as f32, (d[1] - 1) as f32, (d[2] - 1) as f32],
+                    step: scene.step_length() as f32,
+                })
+            }
+            _ => None,
+        };
         Kernel {
             sampler: Sampler::new(scene.opacity, s.interpolation),
             shader: &scene.shader,
@@ -264,23 +293,9 @@ impl<'a> Kernel<'a> {
             correction: OpacityCorrection::new(s.step, s.reference_step),
             termination: if s.early_termination >= 1.0 { f32::INFINITY } else { s.early_termination as f32 },
             background: Vec3::new(s.background[0] as f32, s.background[1] as f32, s.background[2] as f32),
-            simd: s.simd.resolve(),
-            lanes: Self::lane_context(scene),
-            leap: match (s.method, scene.coding) {
-                (Method::Old | Method::New, Some(c)) if s.simd.resolve() != Simd::Scalar => {
-                    let (codes, bricks) = c.bricked();
-                    let (row, slice) = bricks.strides();
-                    (codes.len() < i32::MAX as usize / 2).then_some(LeapContext {
-                        codes,
-                        brick_row: row as i32,
-                        brick_slice: slice as i32,
-                        max: [(d[0] - 1) as f32, (d[1] - 1) as f32, (d[2] - 1) as f32],
-                        step: scene.step_length() as f32,
-                        fixed: FIXED,
-                    })
-                }
-                _ => None,
-            },
+            simd,
+            lanes,
+            leap,
         }
     }
 
@@ -318,7 +333,7 @@ impl<'a> Kernel<'a> {
 
     /// The lane path this kernel takes.
     pub fn simd(&self) -> Simd {
-        if self.lanes.is_some() { self.simd } else { Simd::Scalar }
+        self.simd
     }
 
     /// The range of sample indices `k` whose samples lie in the box `[0, dims − 1]` (in index space)
@@ -573,9 +588,7 @@ impl<'a> Kernel<'a> {
     /// Casts one ray one sample at a time: the scalar path, without batches (the same samples,
     /// composited in the same order, as [`Kernel::cast_group`]).
     pub(crate) fn cast_one(&self, ray: &Ray, stats: &mut Stats) -> [f32; 4] {
-        let Some(w) = self.begin(ray, stats) else {
-            return [self.background.x, self.background.y, self.background.z, 0.0];
-        };
+        let Some(w) = self.begin(ray, stats) else { return self.miss() };
         let mut acc = Accumulator { color: Vec3::ZERO, transparency: 1.0 };
         // The far end of the last coherent segment, reused as the next one's start (`sampleBuffered`).
         let mut buffered: Option<(i64, Sample)> = None;
@@ -639,19 +652,19 @@ impl<'a> Kernel<'a> {
         &self,
         rays: &[Ray],
         stats: &mut Stats,
-        scratch: &mut [Scratch; GROUP],
+        group: &mut GroupScratch,
         pixels: &mut [[f32; 4]],
     ) {
         debug_assert!(rays.len() <= GROUP && pixels.len() == rays.len());
-        let bg = [self.background.x, self.background.y, self.background.z, 0.0];
+        let GroupScratch { rays: scratch, leap } = group;
         let mut walks: [Option<RayWalk<'a>>; GROUP] = Default::default();
-        // The rays whose empty intervals SIMD lanes take, and their lanes.
+        // The rays whose empty intervals SIMD lanes take (their lanes of `leap` are set here;
+        // the others are never live, so what they hold does not matter).
         let mut vector = 0u32;
-        let mut leap = LeapLanes::default();
         for (g, ray) in rays.iter().enumerate() {
             walks[g] = self.begin(ray, stats);
             match &walks[g] {
-                None => pixels[g] = bg,
+                None => pixels[g] = self.miss(),
                 Some(w) => {
                     if let (Some(_), Some(walker)) = (&self.leap, &w.walker) {
                         let (per_voxel, margin) = walker.counts();
@@ -702,7 +715,7 @@ impl<'a> Kernel<'a> {
                     let more = w.plan_step(&mut sc.batch, &mut sc.events, stats, Some(code));
                     more.then_some(w.k as i32)
                 };
-                if live != 0 && lanes::leap(self.simd, ctx, &mut leap, live, &mut fetches, &mut stop) {
+                if live != 0 && lanes::leap(self.simd, ctx, leap, live, &mut fetches, &mut stop) {
                     for g in 0..GROUP {
                         if live & (1 << g) != 0
                             && let Some(w) = &mut walks[g]
@@ -771,23 +784,26 @@ impl<'a> Kernel<'a> {
                     continue;
                 }
                 for i in 0..scratch.batch.n {
-                    let p = Vec3::new(scratch.batch.p[0][i], scratch.batch.p[1][i], scratch.batch.p[2][i]);
-                    let alpha = self.sampler.opacity(p);
-                    if alpha > 0.0 {
-                        sum += alpha + self.sampler.gradient(p).x;
-                    }
+                    sum += self.resample_point(Vec3::new(
+                        scratch.batch.p[0][i],
+                        scratch.batch.p[1][i],
+                        scratch.batch.p[2][i],
+                    ));
                 }
             }
             return ((k1 - k0 + 1) as u64, sum);
         }
         for k in k0..=k1 {
-            let p = o + d * (k as f32 * step);
-            let alpha = self.sampler.opacity(p);
-            if alpha > 0.0 {
-                sum += alpha + self.sampler.gradient(p).x;
-            }
+            sum += self.resample_point(o + d * (k as f32 * step));
         }
         ((k1 - k0 + 1) as u64, sum)
+    }
+
+    /// The resampling work of one sample, scalar: opacity and, where it is non-zero, the gradient.
+    #[inline]
+    fn resample_point(&self, p: Vec3) -> f32 {
+        let alpha = self.sampler.opacity(p);
+        if alpha > 0.0 { alpha + self.sampler.gradient(p).x } else { 0.0 }
     }
 
     /// The intervals one ray is cut into, from its first sample to its last (no early termination):

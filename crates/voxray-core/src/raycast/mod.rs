@@ -285,13 +285,12 @@ pub fn resample_bound(scene: &Scene, camera: &Camera, width: usize, height: usiz
     let total = tiles_x * height.div_ceil(TILE);
     let (samples, sum) = (0..total)
         .into_par_iter()
-        .map(|t| {
+        .map_init(march::Scratch::default, |scratch, t| {
             let (x0, y0) = ((t % tiles_x) * TILE, (t / tiles_x) * TILE);
             let (mut n, mut sum) = (0u64, 0.0f32);
-            let mut scratch = march::Scratch::default();
             for y in y0..(y0 + TILE).min(height) {
                 for x in x0..(x0 + TILE).min(width) {
-                    let (k, s) = kernel.resample_ray(&pixels.ray(x, y), &mut scratch);
+                    let (k, s) = kernel.resample_ray(&pixels.ray(x, y), scratch);
                     n += k;
                     sum += s;
                 }
@@ -321,19 +320,16 @@ pub fn render_with_progress(
     let [fx0, fy0, fx1, fy1] = footprint(scene, &pixels, width, height);
     let tiles: Vec<(Vec<[f32; 4]>, Stats)> = (0..total)
         .into_par_iter()
-        .map(|t| {
+        .map_init(Box::<march::GroupScratch>::default, |scratch, t| {
             let (x0, y0) = ((t % tiles_x) * TILE, (t / tiles_x) * TILE);
             let (x1, y1) = ((x0 + TILE).min(width), (y0 + TILE).min(height));
             let mut stats = Stats::default();
-            let mut scratch: [march::Scratch; march::GROUP] = Default::default();
             // Pixels outside the footprint miss the volume: background, without a ray.
             let mut px = vec![kernel.miss(); (x1 - x0) * (y1 - y0)];
             let (cx0, cx1) = (x0.max(fx0), x1.min(fx1));
             let mut rays = Vec::with_capacity(march::GROUP);
-            for y in y0.max(fy0)..y1.min(fy1) {
-                if cx0 >= cx1 {
-                    break;
-                }
+            let rows = if cx0 < cx1 { y0.max(fy0)..y1.min(fy1) } else { 0..0 };
+            for y in rows {
                 let row = &mut px[(y - y0) * (x1 - x0)..][..x1 - x0];
                 let inside = &mut row[cx0 - x0..cx1 - x0];
                 if kernel.simd() == Simd::Scalar {
@@ -345,7 +341,7 @@ pub fn render_with_progress(
                 for (c, chunk) in inside.chunks_mut(march::GROUP).enumerate() {
                     rays.clear();
                     rays.extend((0..chunk.len()).map(|j| pixels.ray(cx0 + c * march::GROUP + j, y)));
-                    kernel.cast_group(&rays, &mut stats, &mut scratch, chunk);
+                    kernel.cast_group(&rays, &mut stats, scratch, chunk);
                 }
             }
             // Every pixel is a ray cast (`begin` counted those inside again).

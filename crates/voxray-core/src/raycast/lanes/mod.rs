@@ -14,6 +14,7 @@ mod avx512;
 
 use serde::{Deserialize, Serialize};
 
+use crate::accel::intervals::FIXED;
 use crate::shade::KernelLight;
 use crate::transfer::OPACITY_ONE;
 
@@ -271,14 +272,13 @@ pub(crate) struct LeapContext<'a> {
     pub brick_slice: i32,
     pub max: [f32; 3],
     pub step: f32,
-    pub fixed: u32,
 }
 
 /// Advances the rays of `live` (bit per lane) through empty intervals, all at once, exactly as the
 /// scalar walker would (same positions, cells and leap lengths). A lane that meets a sample not at
-/// the start of an empty interval hands it and its code to `stop(lane, k, code)`, which walks what follows there and
-/// returns where the lane goes on, or `None` when its ray stops walking; a lane past its last sample
-/// stops. Returns false, doing nothing, when the path is not compiled in. Adds the empty intervals
+/// the start of an empty interval hands it and its code to `stop(lane, k, code)`, which walks what
+/// follows there and returns where the lane goes on, or `None` when its ray stops walking; a lane
+/// past its last sample stops. Returns false, doing nothing, when the path is not compiled in. Adds the empty intervals
 /// taken to `fetches`.
 pub(crate) fn leap(
     simd: Simd,
@@ -355,7 +355,7 @@ pub(crate) unsafe fn leap_lanes<L: Lanes>(
         // An empty voxel at distance ≥ 1: codes 1 ..= 127.
         let empty = L::and(L::ilt(L::isplat(0), code), L::ilt(code, L::isplat(128)));
         // `Walker::at`: j = max(((d − 1)·per_voxel − margin) >> FIXED, 0), next k = k + j + 1.
-        let j = L::imax(L::sar(L::isub(L::imul(L::isub(code, one), per_voxel), margin), ctx.fixed), L::isplat(0));
+        let j = L::imax(L::sar(L::isub(L::imul(L::isub(code, one), per_voxel), margin), FIXED), L::isplat(0));
         let stopped = L::bits(L::and_not(live, empty));
         live = L::and(live, empty);
         k = L::iselect(live, L::iadd(k, L::iadd(j, one)), k);
