@@ -5,12 +5,13 @@
 
 use std::path::Path;
 
+use voxray_core::Volume;
 use voxray_core::accel::{Coding, Encoder};
 use voxray_core::camera::{Camera, Placement, Projection, orbit_direction};
 use voxray_core::image::error_percent;
 use voxray_core::raycast::{Method, RenderSettings, Scene, render};
 use voxray_core::shade::{Light, Material};
-use voxray_core::transfer::{TransferFunction, classify};
+use voxray_core::transfer::{OpacityVolume, TransferFunction, classify};
 use voxray_io::{ReadOptions, load};
 
 /// The BENCH.md scenes: file and ramp.
@@ -30,29 +31,34 @@ fn data(rel: &str) -> Option<std::path::PathBuf> {
     }
 }
 
+/// A scene's volume, classified by its ramp (`None`, with the message, where the data is absent).
+fn classified(file: &str, [lth, hth, high_op]: [f64; 3]) -> Option<(Volume, OpacityVolume)> {
+    let (volume, _) = load(&data(file)?, &ReadOptions::default()).unwrap();
+    let o = classify(&volume, &TransferFunction::ramp(lth, hth, high_op));
+    Some((volume, o))
+}
+
+/// The tests' scene of `o`: one directional light, default material, `settings`.
+fn scene<'a>(volume: &Volume, o: &'a OpacityVolume, coding: &'a Coding, settings: RenderSettings) -> Scene<'a> {
+    let light = Light::Directional { towards: orbit_direction(60.0, 50.0).to_array(), color: [1.0; 3] };
+    Scene::new(o, &volume.geometry(), &Placement::default(), &[light], &Material::default(), settings)
+        .with_coding(coding)
+}
+
+/// The tests' camera: the standard orbit view, perspective.
+fn camera(s: &Scene) -> Camera {
+    Camera::orbit(s.center(), s.radius(), 30.0, 20.0, 1.3, Projection::Perspective { fov_y_deg: 30.0 })
+}
+
 #[test]
 fn leaping_is_bit_exact_and_coherence_stays_within_two_percent_on_real_data() {
-    for (name, file, [lth, hth, high_op]) in SCENES {
-        let Some(path) = data(file) else { return };
-        let (volume, _) = load(&path, &ReadOptions::default()).unwrap();
-        let o = classify(&volume, &TransferFunction::ramp(lth, hth, high_op));
+    for (name, file, ramp) in SCENES {
+        let Some((volume, o)) = classified(file, ramp) else { return };
         let leap = Coding::build(&o, Encoder::None, 0.015);
         let edc = Coding::build(&o, Encoder::Taylor, 0.015);
-        let light = Light::Directional { towards: orbit_direction(60.0, 50.0).to_array(), color: [1.0; 3] };
-        let mk = |method, coding| {
-            let s = RenderSettings { method, ..RenderSettings::default() };
-            Scene::new(&o, &volume.geometry(), &Placement::default(), &[light], &Material::default(), s)
-                .with_coding(coding)
-        };
+        let mk = |method, coding| scene(&volume, &o, coding, RenderSettings { method, ..RenderSettings::default() });
         let (reference, old, new) = (mk(Method::Reference, &leap), mk(Method::Old, &leap), mk(Method::New, &edc));
-        let cam = Camera::orbit(
-            reference.center(),
-            reference.radius(),
-            30.0,
-            20.0,
-            1.3,
-            Projection::Perspective { fov_y_deg: 30.0 },
-        );
+        let cam = camera(&reference);
         let (r, l, n) = (render(&reference, &cam, 96, 96), render(&old, &cam, 96, 96), render(&new, &cam, 96, 96));
         assert!(r.image == l.image, "{name}: leaping changed the image");
         assert!(l.stats.samples < r.stats.samples, "{name}: leaping skipped nothing");
@@ -67,27 +73,13 @@ fn leaping_is_bit_exact_and_coherence_stays_within_two_percent_on_real_data() {
 #[test]
 fn every_simd_path_gives_the_scalar_bytes_on_real_data() {
     use voxray_core::raycast::Simd;
-    for (name, file, [lth, hth, high_op]) in SCENES {
-        let Some(path) = data(file) else { return };
-        let (volume, _) = load(&path, &ReadOptions::default()).unwrap();
-        let o = classify(&volume, &TransferFunction::ramp(lth, hth, high_op));
+    for (name, file, ramp) in SCENES {
+        let Some((volume, o)) = classified(file, ramp) else { return };
         let edc = Coding::build(&o, Encoder::Taylor, 0.015);
-        let light = Light::Directional { towards: orbit_direction(60.0, 50.0).to_array(), color: [1.0; 3] };
         for method in Method::ALL {
-            let mk = |simd| {
-                let s = RenderSettings { method, simd, ..RenderSettings::default() };
-                Scene::new(&o, &volume.geometry(), &Placement::default(), &[light], &Material::default(), s)
-                    .with_coding(&edc)
-            };
+            let mk = |simd| scene(&volume, &o, &edc, RenderSettings { method, simd, ..RenderSettings::default() });
             let scalar = mk(Simd::Scalar);
-            let cam = Camera::orbit(
-                scalar.center(),
-                scalar.radius(),
-                30.0,
-                20.0,
-                1.3,
-                Projection::Perspective { fov_y_deg: 30.0 },
-            );
+            let cam = camera(&scalar);
             let want = render(&scalar, &cam, 64, 64);
             for simd in [Simd::Avx2, Simd::Avx512] {
                 if !simd.available() {
