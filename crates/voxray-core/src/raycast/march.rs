@@ -8,7 +8,7 @@
 //! leaping alone (method `old`), every sample taken is computed exactly as `reference` computes it
 //! and every skipped one has opacity 0, so the two images are bit-identical.
 
-use glam::Vec3;
+use glam::{Vec3, Vec3A};
 
 use super::lanes::{self, Batch, Evaluated, LANES, LaneContext, LeapContext, LeapLanes, Simd};
 use super::sample::{Interpolation, Sampler};
@@ -215,10 +215,27 @@ pub(crate) struct Scratch {
     out: Evaluated,
 }
 
-/// Colour and transparency accumulated along a ray.
+/// Colour and transparency accumulated along a ray. The colour in one 16-byte vector and the
+/// transparency apart: the recurrence is sequential, and packing the two together only adds
+/// shuffles to its chain.
+#[derive(Clone, Copy)]
 struct Accumulator {
-    color: Vec3,
+    color: Vec3A,
     transparency: f32,
+}
+
+impl Accumulator {
+    const EMPTY: Accumulator = Accumulator { color: Vec3A::ZERO, transparency: 1.0 };
+
+    /// Front to back: adds the shaded colour `diffuse·material + specular` at weight `T·a`, then
+    /// `T ← T·(1 − a)`.
+    #[inline(always)]
+    fn add(&mut self, a: f32, shading: &Shading, material: Vec3) {
+        let w = self.transparency * a;
+        let shaded = Vec3A::from(shading.diffuse) * Vec3A::from(material) + Vec3A::from(shading.specular);
+        self.color += shaded * w;
+        self.transparency *= 1.0 - a;
+    }
 }
 
 /// One render's kernel state, shared read-only by all threads. Public so that tests can walk single
@@ -382,10 +399,7 @@ impl<'a> Kernel<'a> {
     /// Composites one sample; returns whether the ray is terminated.
     #[inline]
     fn composite(&self, acc: &mut Accumulator, alpha: f32, shading: &Shading, color: Vec3) -> bool {
-        let a = self.correction.apply(alpha);
-        let c = shading.diffuse * color + shading.specular;
-        acc.color += c * (acc.transparency * a);
-        acc.transparency *= 1.0 - a;
+        acc.add(self.correction.apply(alpha), shading, color);
         // §3.2.3: early ray termination.
         1.0 - acc.transparency >= self.termination
     }
@@ -399,6 +413,7 @@ impl<'a> Kernel<'a> {
     /// §6, Fig. 4.27: composites the `n` sub-samples of a coherent segment from `s0` to `s1` with
     /// opacity interpolated linearly and the two ends' shading averaged. Returns whether the ray is
     /// terminated.
+    #[inline(always)]
     fn composite_segment(&self, acc: &mut Accumulator, s0: &Sample, s1: &Sample, n: i64) -> bool {
         if s0.alpha <= 0.0 && s1.alpha <= 0.0 {
             return false;
@@ -415,13 +430,18 @@ impl<'a> Kernel<'a> {
         match self.segments {
             SegmentMode::Loop => {
                 let inv = 1.0 / n as f32;
+                // A local copy, so that the recurrence stays in registers.
+                let mut local = *acc;
                 for j in 0..n {
                     let f = j as f32 * inv;
                     let alpha = s0.alpha + (s1.alpha - s0.alpha) * f;
-                    if alpha > 0.0 && self.composite(acc, alpha, &shading, self.segment_color(s0, s1, alpha, f)) {
+                    if alpha > 0.0 && self.composite(&mut local, alpha, &shading, self.segment_color(s0, s1, alpha, f))
+                    {
+                        *acc = local;
                         return true;
                     }
                 }
+                *acc = local;
                 false
             }
             SegmentMode::Integrate => self.integrate_segment(acc, s0, s1, &shading, n),
@@ -452,7 +472,7 @@ impl<'a> Kernel<'a> {
         for i in 1..PANELS {
             sum += term(lo + i as f32 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
         }
-        acc.color += sum * (h / 3.0 * acc.transparency);
+        acc.color += Vec3A::from(sum * (h / 3.0 * acc.transparency));
         acc.transparency *= (-depth_before(nf)).exp();
         1.0 - acc.transparency >= self.termination
     }
@@ -516,7 +536,7 @@ impl<'a> Kernel<'a> {
             step,
             k: k0,
             k1,
-            acc: Accumulator { color: Vec3::ZERO, transparency: 1.0 },
+            acc: Accumulator::EMPTY,
             carried: None,
             last_end: None,
         })
@@ -570,7 +590,7 @@ impl<'a> Kernel<'a> {
 
     /// The pixel of a finished ray: RGB over the background, and the accumulated opacity.
     fn pixel(&self, acc: &Accumulator) -> [f32; 4] {
-        let c = acc.color + self.background * acc.transparency;
+        let c = Vec3::from(acc.color) + self.background * acc.transparency;
         [c.x, c.y, c.z, 1.0 - acc.transparency]
     }
 
@@ -589,7 +609,7 @@ impl<'a> Kernel<'a> {
     /// composited in the same order, as [`Kernel::cast_group`]).
     pub(crate) fn cast_one(&self, ray: &Ray, stats: &mut Stats) -> [f32; 4] {
         let Some(w) = self.begin(ray, stats) else { return self.miss() };
-        let mut acc = Accumulator { color: Vec3::ZERO, transparency: 1.0 };
+        let mut acc = Accumulator::EMPTY;
         // The far end of the last coherent segment, reused as the next one's start (`sampleBuffered`).
         let mut buffered: Option<(i64, Sample)> = None;
         let mut k = w.k;
