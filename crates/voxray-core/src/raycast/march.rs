@@ -10,7 +10,7 @@
 
 use glam::{Vec3, Vec3A};
 
-use super::lanes::{self, Batch, Evaluated, LANES, LaneContext, LeapContext, LeapLanes, Simd};
+use super::lanes::{self, Batch, Evaluated, LANES, LaneContext, LeapContext, LeapLanes, Simd, WALKERS};
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
 use crate::accel::Bricks;
@@ -92,9 +92,8 @@ enum Event {
     Segment { s0: Slot, s1: usize, n: i64 },
 }
 
-/// Rays walked side by side by [`Kernel::cast_group`] (at most one per lane).
-pub(crate) const GROUP: usize = 16;
-const _: () = assert!(GROUP <= LANES);
+/// Rays walked side by side by [`Kernel::cast_group`]: one per walker lane.
+pub(crate) const GROUP: usize = WALKERS;
 
 /// One ray in flight: its geometry, walk position, accumulated colour and the batch it planned.
 struct RayWalk<'a> {

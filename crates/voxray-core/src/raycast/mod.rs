@@ -240,6 +240,9 @@ impl<'a> Scene<'a> {
 
 /// Edge of the square pixel tiles handed to threads.
 const TILE: usize = 16;
+/// Tile rows cast together as one group of rays.
+const GROUP_ROWS: usize = march::GROUP / TILE;
+const _: () = assert!(GROUP_ROWS * TILE == march::GROUP);
 
 /// The pixels whose rays can meet the volume's box: the rectangle around its projected corners,
 /// two pixels wider on every side for rounding, as `[x0, y0, x1, y1)`; the whole image when a
@@ -329,19 +332,26 @@ pub fn render_with_progress(
             let (cx0, cx1) = (x0.max(fx0), x1.min(fx1));
             let mut rays = Vec::with_capacity(march::GROUP);
             let rows = if cx0 < cx1 { y0.max(fy0)..y1.min(fy1) } else { 0..0 };
-            for y in rows {
-                let row = &mut px[(y - y0) * (x1 - x0)..][..x1 - x0];
-                let inside = &mut row[cx0 - x0..cx1 - x0];
-                if kernel.simd() == Simd::Scalar {
-                    for (i, out) in inside.iter_mut().enumerate() {
-                        *out = kernel.cast_one(&pixels.ray(cx0 + i, y), &mut stats);
+            let (stride, span) = (x1 - x0, cx1.saturating_sub(cx0));
+            if kernel.simd() == Simd::Scalar {
+                for y in rows {
+                    for x in cx0..cx1 {
+                        px[(y - y0) * stride + x - x0] = kernel.cast_one(&pixels.ray(x, y), &mut stats);
                     }
-                    continue;
                 }
-                for (c, chunk) in inside.chunks_mut(march::GROUP).enumerate() {
+            } else {
+                // A group: two rows of the tile's pixels inside the footprint.
+                let mut out = [[0.0f32; 4]; march::GROUP];
+                for y in rows.clone().step_by(GROUP_ROWS) {
+                    let ys = y..(y + GROUP_ROWS).min(rows.end);
                     rays.clear();
-                    rays.extend((0..chunk.len()).map(|j| pixels.ray(cx0 + c * march::GROUP + j, y)));
-                    kernel.cast_group(&rays, &mut stats, scratch, chunk);
+                    rays.extend(
+                        ys.clone().flat_map(|y| (cx0..cx1).map(move |x| (x, y))).map(|(x, y)| pixels.ray(x, y)),
+                    );
+                    kernel.cast_group(&rays, &mut stats, scratch, &mut out[..rays.len()]);
+                    for (r, y) in ys.enumerate() {
+                        px[(y - y0) * stride + cx0 - x0..][..span].copy_from_slice(&out[r * span..][..span]);
+                    }
                 }
             }
             // Every pixel is a ray cast (`begin` counted those inside again).

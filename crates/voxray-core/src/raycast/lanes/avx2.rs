@@ -2,7 +2,7 @@
 
 use std::arch::x86_64::*;
 
-use super::{Batch, Evaluated, LANES, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes};
+use super::{Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes};
 
 /// AVX2 vectors of 8 lanes; masks are all-ones float lanes.
 pub(super) struct Avx2;
@@ -20,14 +20,14 @@ unsafe impl Lanes for Avx2 {
         unsafe { _mm256_set1_ps(x) }
     }
     #[inline(always)]
-    fn load(a: &[f32; LANES], at: usize) -> __m256 {
-        assert!(at + 8 <= LANES);
+    fn load(a: &[f32], at: usize) -> __m256 {
+        assert!(at + 8 <= a.len());
         // SAFETY: 8 floats from `at` lie inside `a`.
         unsafe { _mm256_loadu_ps(a.as_ptr().add(at)) }
     }
     #[inline(always)]
-    fn store(v: __m256, a: &mut [f32; LANES], at: usize) {
-        assert!(at + 8 <= LANES);
+    fn store(v: __m256, a: &mut [f32], at: usize) {
+        assert!(at + 8 <= a.len());
         // SAFETY: as in `load`.
         unsafe { _mm256_storeu_ps(a.as_mut_ptr().add(at), v) }
     }
@@ -116,14 +116,14 @@ unsafe impl Lanes for Avx2 {
         unsafe { _mm256_srav_epi32(a, _mm256_set1_epi32(n as i32)) }
     }
     #[inline(always)]
-    fn iload(a: &[i32; LANES], at: usize) -> __m256i {
-        assert!(at + 8 <= LANES);
+    fn iload(a: &[i32], at: usize) -> __m256i {
+        assert!(at + 8 <= a.len());
         // SAFETY: 8 integers from `at` lie inside `a`.
         unsafe { _mm256_loadu_si256(a.as_ptr().add(at).cast()) }
     }
     #[inline(always)]
-    fn istore(v: __m256i, a: &mut [i32; LANES], at: usize) {
-        assert!(at + 8 <= LANES);
+    fn istore(v: __m256i, a: &mut [i32], at: usize) {
+        assert!(at + 8 <= a.len());
         // SAFETY: as in `iload`.
         unsafe { _mm256_storeu_si256(a.as_mut_ptr().add(at).cast(), v) }
     }
@@ -215,7 +215,7 @@ pub(super) unsafe fn evaluate(ctx: &LaneContext, view: [f32; 3], batch: &Batch, 
     }
 }
 
-/// [`super::leap`], 8 lanes at a time.
+/// [`super::leap`], two vectors of 8 lanes at a time.
 ///
 /// # Safety
 /// The CPU has AVX2; `ctx.codes` is padded by 3 bytes.
@@ -227,8 +227,8 @@ pub(super) unsafe fn leap(
     fetches: &mut u64,
     stop: &mut dyn FnMut(usize, i32, u8) -> Option<i32>,
 ) {
-    for at in [0, 8] {
-        if (live >> at) & 0xff != 0 {
+    for at in [0, 16] {
+        if (live >> at) & 0xffff != 0 {
             // SAFETY: AVX2 is enabled here; the caller vouches for `ctx`.
             unsafe { leap_lanes::<Avx2>(ctx, lanes, at, live, fetches, stop) };
         }

@@ -2,7 +2,7 @@
 
 use std::arch::x86_64::*;
 
-use super::{Batch, Evaluated, LANES, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes};
+use super::{Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes};
 
 /// AVX-512F vectors of 16 lanes.
 pub(super) struct Avx512;
@@ -20,14 +20,14 @@ unsafe impl Lanes for Avx512 {
         unsafe { _mm512_set1_ps(x) }
     }
     #[inline(always)]
-    fn load(a: &[f32; LANES], at: usize) -> __m512 {
-        assert!(at + 16 <= LANES);
+    fn load(a: &[f32], at: usize) -> __m512 {
+        assert!(at + 16 <= a.len());
         // SAFETY: 16 floats from `at` lie inside `a`.
         unsafe { _mm512_loadu_ps(a.as_ptr().add(at)) }
     }
     #[inline(always)]
-    fn store(v: __m512, a: &mut [f32; LANES], at: usize) {
-        assert!(at + 16 <= LANES);
+    fn store(v: __m512, a: &mut [f32], at: usize) {
+        assert!(at + 16 <= a.len());
         // SAFETY: as in `load`.
         unsafe { _mm512_storeu_ps(a.as_mut_ptr().add(at), v) }
     }
@@ -112,14 +112,14 @@ unsafe impl Lanes for Avx512 {
         unsafe { _mm512_srav_epi32(a, _mm512_set1_epi32(n as i32)) }
     }
     #[inline(always)]
-    fn iload(a: &[i32; LANES], at: usize) -> __m512i {
-        assert!(at + 16 <= LANES);
+    fn iload(a: &[i32], at: usize) -> __m512i {
+        assert!(at + 16 <= a.len());
         // SAFETY: 16 integers from `at` lie inside `a`.
         unsafe { _mm512_loadu_si512(a.as_ptr().add(at).cast()) }
     }
     #[inline(always)]
-    fn istore(v: __m512i, a: &mut [i32; LANES], at: usize) {
-        assert!(at + 16 <= LANES);
+    fn istore(v: __m512i, a: &mut [i32], at: usize) {
+        assert!(at + 16 <= a.len());
         // SAFETY: as in `iload`.
         unsafe { _mm512_storeu_si512(a.as_mut_ptr().add(at).cast(), v) }
     }
@@ -190,7 +190,7 @@ pub(super) unsafe fn evaluate(ctx: &LaneContext, view: [f32; 3], batch: &Batch, 
     unsafe { evaluate_lanes::<Avx512, true>(ctx, view, batch, 0, out) };
 }
 
-/// [`super::leap`], 16 lanes at once.
+/// [`super::leap`], two vectors of 16 lanes.
 ///
 /// # Safety
 /// The CPU has AVX-512F; `ctx.codes` is padded by 3 bytes.
@@ -204,6 +204,7 @@ pub(super) unsafe fn leap(
 ) {
     // SAFETY: AVX-512F is enabled here; the caller vouches for `ctx`.
     unsafe { leap_lanes::<Avx512>(ctx, lanes, 0, live, fetches, stop) };
+    const _: () = assert!(super::WALKERS == 2 * Avx512::N);
 }
 
 /// [`super::resample`].

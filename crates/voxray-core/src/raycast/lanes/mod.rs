@@ -192,9 +192,9 @@ pub(crate) unsafe trait Lanes {
     type M: Copy;
 
     fn splat(x: f32) -> Self::F;
-    /// Loads `N` floats from `a[at..]`.
-    fn load(a: &[f32; LANES], at: usize) -> Self::F;
-    fn store(v: Self::F, a: &mut [f32; LANES], at: usize);
+    /// Loads `N` floats from `a[at..]` (panics if there are fewer).
+    fn load(a: &[f32], at: usize) -> Self::F;
+    fn store(v: Self::F, a: &mut [f32], at: usize);
     fn add(a: Self::F, b: Self::F) -> Self::F;
     fn sub(a: Self::F, b: Self::F) -> Self::F;
     fn mul(a: Self::F, b: Self::F) -> Self::F;
@@ -226,8 +226,8 @@ pub(crate) unsafe trait Lanes {
     fn shl(a: Self::I, n: u32) -> Self::I;
     /// Shifts right by `n` bits, arithmetically.
     fn sar(a: Self::I, n: u32) -> Self::I;
-    fn iload(a: &[i32; LANES], at: usize) -> Self::I;
-    fn istore(v: Self::I, a: &mut [i32; LANES], at: usize);
+    fn iload(a: &[i32], at: usize) -> Self::I;
+    fn istore(v: Self::I, a: &mut [i32], at: usize);
     /// The 4 bytes at `v[i..]` of each lane of `m`, little-endian (0 in the other lanes, which
     /// read nothing).
     ///
@@ -251,17 +251,35 @@ pub(crate) unsafe trait Lanes {
     unsafe fn gather_corner(v: &[u16], i: Self::I, m: Self::M, active: Self::M) -> (Self::F, Self::F);
 }
 
+/// Rays [`leap`] walks at once: two vectors of 16 lanes, whose independent chains of code reads
+/// overlap (each step of a walk waits for its read).
+pub(crate) const WALKERS: usize = 2 * LANES;
+
 /// Rays of a group in lanes for [`leap`]: where each one is and how its walker counts.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub(crate) struct LeapLanes {
-    pub k: [i32; LANES],
-    pub k1: [i32; LANES],
-    pub o: [[f32; LANES]; 3],
-    pub d: [[f32; LANES]; 3],
-    pub per_voxel: [i32; LANES],
-    pub margin: [i32; LANES],
+    pub k: [i32; WALKERS],
+    pub k1: [i32; WALKERS],
+    pub o: [[f32; WALKERS]; 3],
+    pub d: [[f32; WALKERS]; 3],
+    pub per_voxel: [i32; WALKERS],
+    pub margin: [i32; WALKERS],
     /// The code each lane last read.
-    pub code: [i32; LANES],
+    pub code: [i32; WALKERS],
+}
+
+impl Default for LeapLanes {
+    fn default() -> Self {
+        LeapLanes {
+            k: [0; WALKERS],
+            k1: [0; WALKERS],
+            o: [[0.0; WALKERS]; 3],
+            d: [[0.0; WALKERS]; 3],
+            per_voxel: [0; WALKERS],
+            margin: [0; WALKERS],
+            code: [0; WALKERS],
+        }
+    }
 }
 
 /// The coding array as [`leap`] reads it.
@@ -274,7 +292,7 @@ pub(crate) struct LeapContext<'a> {
     pub step: f32,
 }
 
-/// Advances the rays of `live` (bit per lane) through empty intervals, all at once, exactly as the
+/// Advances the rays of `live` (bit per lane, [`WALKERS`] lanes) through empty intervals, all at once, exactly as the
 /// scalar walker would (same positions, cells and leap lengths). A lane that meets a sample not at
 /// the start of an empty interval hands it and its code to `stop(lane, k, code)`, which walks what
 /// follows there and returns where the lane goes on, or `None` when its ray stops walking; a lane
@@ -305,7 +323,8 @@ pub(crate) fn leap(
     }
 }
 
-/// [`leap`] for lanes `at .. at + L::N`.
+/// [`leap`] for the two vectors of lanes `at .. at + L::N` and `at + L::N .. at + 2·L::N`, stepped
+/// in turn so that their code reads are in flight together.
 ///
 /// # Safety
 /// Runs with `L`'s instruction set; `ctx.codes` is padded by 3 bytes.
@@ -318,55 +337,79 @@ pub(crate) unsafe fn leap_lanes<L: Lanes>(
     fetches: &mut u64,
     stop: &mut dyn FnMut(usize, i32, u8) -> Option<i32>,
 ) {
-    let mut live = L::from_bits((live >> at) & ((1u32 << L::N) - 1));
     let zero = L::splat(0.0);
     let step = L::splat(ctx.step);
-    let o = [L::load(&lanes.o[0], at), L::load(&lanes.o[1], at), L::load(&lanes.o[2], at)];
-    let d = [L::load(&lanes.d[0], at), L::load(&lanes.d[1], at), L::load(&lanes.d[2], at)];
     let max = [L::splat(ctx.max[0]), L::splat(ctx.max[1]), L::splat(ctx.max[2])];
     let (one, three) = (L::isplat(1), L::isplat(3));
-    let end = L::iadd(L::iload(&lanes.k1, at), one);
-    let per_voxel = L::iload(&lanes.per_voxel, at);
-    let margin = L::iload(&lanes.margin, at);
     let (row, slice) = (L::isplat(ctx.brick_row), L::isplat(ctx.brick_slice));
-    let mut k = L::iload(&lanes.k, at);
+    let lane_bits = ((1u64 << L::N) - 1) as u32;
+    let first = [at, at + L::N];
+    let vector = |v: usize| {
+        let at = first[v];
+        (
+            [L::load(&lanes.o[0], at), L::load(&lanes.o[1], at), L::load(&lanes.o[2], at)],
+            [L::load(&lanes.d[0], at), L::load(&lanes.d[1], at), L::load(&lanes.d[2], at)],
+            L::iadd(L::iload(&lanes.k1, at), one),
+            L::iload(&lanes.per_voxel, at),
+            L::iload(&lanes.margin, at),
+        )
+    };
+    let (o0, d0, end0, pv0, m0) = vector(0);
+    let (o1, d1, end1, pv1, m1) = vector(1);
+    let (o, d, end, per_voxel, margin) = ([o0, o1], [d0, d1], [end0, end1], [pv0, pv1], [m0, m1]);
+    let mut k = [L::iload(&lanes.k, first[0]), L::iload(&lanes.k, first[1])];
+    let mut live = [L::from_bits((live >> first[0]) & lane_bits), L::from_bits((live >> first[1]) & lane_bits)];
     loop {
-        // Lanes still inside their ray.
-        live = L::and(live, L::ilt(k, end));
-        if L::bits(live) == 0 {
+        let mut code = [L::isplat(0); 2];
+        let mut stopped = [0u32; 2];
+        let mut any = false;
+        for v in 0..2 {
+            // Lanes still inside their ray.
+            live[v] = L::and(live[v], L::ilt(k[v], end[v]));
+            if L::bits(live[v]) == 0 {
+                continue;
+            }
+            any = true;
+            // The position of sample k and its cell, as `RayWalk::at` and `Walker::at` take them.
+            let t = L::mul(L::to_float(k[v]), step);
+            let mut i = [L::isplat(0); 3];
+            for a in 0..3 {
+                let p = L::add(o[v][a], L::mul(d[v][a], t));
+                i[a] = L::to_int(L::min(L::max(p, zero), max[a]));
+            }
+            // `Bricks::index`.
+            let bricks = L::iadd(
+                L::iadd(L::shl(L::sar(i[0], 2), 6), L::imul(L::sar(i[1], 2), row)),
+                L::imul(L::sar(i[2], 2), slice),
+            );
+            let within =
+                L::ior(L::ior(L::shl(L::iand(i[2], three), 4), L::shl(L::iand(i[1], three), 2)), L::iand(i[0], three));
+            // SAFETY: clamped cells index inside the bricks; the caller pads them by 3 bytes.
+            let c = L::iand(unsafe { L::gather_bytes(ctx.codes, L::iadd(bricks, within), live[v]) }, L::isplat(0xff));
+            // An empty voxel at distance ≥ 1: codes 1 ..= 127.
+            let empty = L::and(L::ilt(L::isplat(0), c), L::ilt(c, L::isplat(128)));
+            // `Walker::at`: j = max(((d − 1)·per_voxel − margin) >> FIXED, 0), next k = k + j + 1.
+            let j = L::imax(L::sar(L::isub(L::imul(L::isub(c, one), per_voxel[v]), margin[v]), FIXED), L::isplat(0));
+            stopped[v] = L::bits(L::and_not(live[v], empty));
+            live[v] = L::and(live[v], empty);
+            k[v] = L::iselect(live[v], L::iadd(k[v], L::iadd(j, one)), k[v]);
+            // The scalar walker counts a fetch per interval: here the empty ones; the fetch a lane
+            // stops at is `stop`'s.
+            *fetches += L::bits(live[v]).count_ones() as u64;
+            code[v] = c;
+        }
+        if !any {
             break;
         }
-        // The position of sample k and its cell, as `RayWalk::at` and `Walker::at` take them.
-        let t = L::mul(L::to_float(k), step);
-        let mut i = [L::isplat(0); 3];
-        for a in 0..3 {
-            let p = L::add(o[a], L::mul(d[a], t));
-            i[a] = L::to_int(L::min(L::max(p, zero), max[a]));
-        }
-        // `Bricks::index`.
-        let bricks = L::iadd(
-            L::iadd(L::shl(L::sar(i[0], 2), 6), L::imul(L::sar(i[1], 2), row)),
-            L::imul(L::sar(i[2], 2), slice),
-        );
-        let within =
-            L::ior(L::ior(L::shl(L::iand(i[2], three), 4), L::shl(L::iand(i[1], three), 2)), L::iand(i[0], three));
-        // SAFETY: clamped cells index inside the bricks; the caller pads them by 3 bytes.
-        let code = L::iand(unsafe { L::gather_bytes(ctx.codes, L::iadd(bricks, within), live) }, L::isplat(0xff));
-        // An empty voxel at distance ≥ 1: codes 1 ..= 127.
-        let empty = L::and(L::ilt(L::isplat(0), code), L::ilt(code, L::isplat(128)));
-        // `Walker::at`: j = max(((d − 1)·per_voxel − margin) >> FIXED, 0), next k = k + j + 1.
-        let j = L::imax(L::sar(L::isub(L::imul(L::isub(code, one), per_voxel), margin), FIXED), L::isplat(0));
-        let stopped = L::bits(L::and_not(live, empty));
-        live = L::and(live, empty);
-        k = L::iselect(live, L::iadd(k, L::iadd(j, one)), k);
-        // The scalar walker counts a fetch per interval: here the empty ones; the fetch a lane
-        // stops at is `stop`'s.
-        *fetches += L::bits(live).count_ones() as u64;
-        if stopped != 0 {
-            L::istore(k, &mut lanes.k, at);
-            L::istore(code, &mut lanes.code, at);
-            let mut keep = L::bits(live);
-            let mut left = stopped;
+        for v in 0..2 {
+            if stopped[v] == 0 {
+                continue;
+            }
+            let at = first[v];
+            L::istore(k[v], &mut lanes.k, at);
+            L::istore(code[v], &mut lanes.code, at);
+            let mut keep = L::bits(live[v]);
+            let mut left = stopped[v];
             while left != 0 {
                 let b = left.trailing_zeros() as usize;
                 if let Some(next) = stop(at + b, lanes.k[at + b], lanes.code[at + b] as u8) {
@@ -375,11 +418,12 @@ pub(crate) unsafe fn leap_lanes<L: Lanes>(
                 }
                 left &= left - 1;
             }
-            k = L::iload(&lanes.k, at);
-            live = L::from_bits(keep);
+            k[v] = L::iload(&lanes.k, at);
+            live[v] = L::from_bits(keep);
         }
     }
-    L::istore(k, &mut lanes.k, at);
+    L::istore(k[0], &mut lanes.k, first[0]);
+    L::istore(k[1], &mut lanes.k, first[1]);
 }
 
 #[inline(always)]
