@@ -99,7 +99,7 @@ fn random_case(dims: [usize; 3], cells: &[u16], per_voxel: bool, point_light: bo
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(48))]
+    #![proptest_config(ProptestConfig::with_cases(256))]
 
     #[test]
     fn every_simd_path_gives_the_scalar_bytes_on_random_volumes(
@@ -116,6 +116,17 @@ proptest! {
         let base = RenderSettings { method, early_termination: ert, step, ..RenderSettings::default() };
         case.check(base, az, el, perspective)?;
     }
+}
+
+/// A batch that fills up inside a dense run (method `old`: sparse faint voxels make runs of three
+/// samples, and one crosses a batch's end) continues the run in the next batch instead of
+/// fetching an interval afresh in its middle, which took an extra sample where the one-at-a-time
+/// loop sees an empty interval.
+#[test]
+fn a_batch_filled_inside_a_dense_run_continues_it() {
+    let case = random_case([11, 13, 13], &[0, 0, 0, 0, 0, 0, 0, 1, 0], false, false, 20.0);
+    let base = RenderSettings { method: Method::Old, early_termination: 1.0, step: 0.5, ..RenderSettings::default() };
+    case.check(base, 140.05475695632984, 31.78594373375761, false).unwrap();
 }
 
 /// A smooth, realistic volume: the classified Shepp–Logan phantom, every method, with and without

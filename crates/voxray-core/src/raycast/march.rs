@@ -111,6 +111,9 @@ struct RayWalk<'a> {
     carried: Option<(i64, Sample)>,
     /// The end of the interval planned last, where the next one may start without a new sample.
     last_end: Option<(i64, Slot)>,
+    /// The end of the last dense run: a batch that filled up inside it is continued from there
+    /// without a new fetch, so that the runs are the one-at-a-time loop's.
+    run_end: i64,
 }
 
 /// The compositing steps of one batch, in ray order. Every event but a reused or carried start
@@ -158,6 +161,7 @@ impl RayWalk<'_> {
         }
         let (p, pos) = self.at(k);
         let interval = match &self.walker {
+            _ if k < self.run_end => Interval::Dense { end: self.run_end },
             Some(w) => {
                 stats.fetches += 1;
                 w.interval(code.unwrap_or_else(|| w.code_at(p)), k, self.k1)
@@ -183,6 +187,7 @@ impl RayWalk<'_> {
                     events.push(Event::Dense(Slot::Fresh(batch.push(p, pos))));
                 }
                 self.last_end = None;
+                self.run_end = end;
                 self.k = stop;
             }
             Interval::Coherent { end } => {
@@ -200,10 +205,15 @@ impl RayWalk<'_> {
 
 /// Per-thread scratch of [`Kernel::cast_group`]: one [`Scratch`] per ray of a group, and the
 /// group's walker lanes. Made once per thread, not per tile.
-#[derive(Default)]
 pub(crate) struct GroupScratch {
     rays: [Scratch; GROUP],
     leap: LeapLanes,
+}
+
+impl Default for GroupScratch {
+    fn default() -> Self {
+        GroupScratch { rays: std::array::from_fn(|_| Scratch::default()), leap: LeapLanes::default() }
+    }
 }
 
 /// Per-ray scratch of [`Kernel::cast_group`]: the batch of positions and what the lanes made of them.
@@ -538,6 +548,7 @@ impl<'a> Kernel<'a> {
             acc: Accumulator::EMPTY,
             carried: None,
             last_end: None,
+            run_end: k0,
         })
     }
 
@@ -676,10 +687,10 @@ impl<'a> Kernel<'a> {
     ) {
         debug_assert!(rays.len() <= GROUP && pixels.len() == rays.len());
         let GroupScratch { rays: scratch, leap } = group;
-        let mut walks: [Option<RayWalk<'a>>; GROUP] = Default::default();
+        let mut walks: [Option<RayWalk<'a>>; GROUP] = std::array::from_fn(|_| None);
         // The rays whose empty intervals SIMD lanes take (their lanes of `leap` are set here;
         // the others are never live, so what they hold does not matter).
-        let mut vector = 0u32;
+        let mut vector = 0u64;
         for (g, ray) in rays.iter().enumerate() {
             walks[g] = self.begin(ray, stats);
             match &walks[g] {
@@ -696,7 +707,7 @@ impl<'a> Kernel<'a> {
                                 leap.o[a][g] = w.o_idx[a];
                                 leap.d[a][g] = w.d_idx[a];
                             }
-                            vector |= 1 << g;
+                            vector |= 1u64 << g;
                         }
                     }
                 }
@@ -714,16 +725,27 @@ impl<'a> Kernel<'a> {
             if !planning.contains(&true) {
                 break;
             }
+            // A ray whose last batch filled up inside a dense run finishes the run first (the lanes
+            // would read its code afresh).
+            for g in 0..GROUP {
+                if planning[g]
+                    && let Some(w) = &mut walks[g]
+                    && w.k < w.run_end
+                {
+                    let sc = &mut scratch[g];
+                    planning[g] = w.plan_step(&mut sc.batch, &mut sc.events, stats, None);
+                }
+            }
             // Rays in SIMD lanes walk their whole batch inside `leap`; the others step in turn.
             if let Some(ctx) = &self.leap {
-                let mut live = 0u32;
+                let mut live = 0u64;
                 for g in 0..GROUP {
                     if planning[g]
-                        && vector & (1 << g) != 0
+                        && vector & (1u64 << g) != 0
                         && let Some(w) = &walks[g]
                     {
                         leap.k[g] = w.k as i32;
-                        live |= 1 << g;
+                        live |= 1u64 << g;
                     }
                 }
                 let mut fetches = 0;
@@ -736,7 +758,7 @@ impl<'a> Kernel<'a> {
                 };
                 if live != 0 && lanes::leap(self.simd, ctx, leap, live, &mut fetches, &mut stop) {
                     for g in 0..GROUP {
-                        if live & (1 << g) != 0
+                        if live & (1u64 << g) != 0
                             && let Some(w) = &mut walks[g]
                         {
                             // A lane that ran past its ray's end stopped without `stop`.

@@ -223,14 +223,14 @@ pub(super) unsafe fn evaluate(ctx: &LaneContext, view: [f32; 3], batch: &Batch, 
 pub(super) unsafe fn leap(
     ctx: &LeapContext,
     lanes: &mut LeapLanes,
-    live: u32,
+    live: u64,
     fetches: &mut u64,
     stop: &mut dyn FnMut(usize, i32, u8) -> Option<i32>,
 ) {
-    for at in [0, 16] {
-        if (live >> at) & 0xffff != 0 {
+    for at in [0, 32] {
+        if (live >> at) & 0xffff_ffff != 0 {
             // SAFETY: AVX2 is enabled here; the caller vouches for `ctx`.
-            unsafe { leap_lanes::<Avx2>(ctx, lanes, at, live, fetches, stop) };
+            unsafe { leap_lanes::<Avx2, 4>(ctx, lanes, at, live, fetches, stop) };
         }
     }
 }

@@ -198,13 +198,13 @@ pub(super) unsafe fn evaluate(ctx: &LaneContext, view: [f32; 3], batch: &Batch, 
 pub(super) unsafe fn leap(
     ctx: &LeapContext,
     lanes: &mut LeapLanes,
-    live: u32,
+    live: u64,
     fetches: &mut u64,
     stop: &mut dyn FnMut(usize, i32, u8) -> Option<i32>,
 ) {
     // SAFETY: AVX-512F is enabled here; the caller vouches for `ctx`.
-    unsafe { leap_lanes::<Avx512>(ctx, lanes, 0, live, fetches, stop) };
-    const _: () = assert!(super::WALKERS == 2 * Avx512::N);
+    unsafe { leap_lanes::<Avx512, 4>(ctx, lanes, 0, live, fetches, stop) };
+    const _: () = assert!(super::WALKERS == 4 * Avx512::N);
 }
 
 /// [`super::resample`].

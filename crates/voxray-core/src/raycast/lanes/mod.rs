@@ -251,9 +251,9 @@ pub(crate) unsafe trait Lanes {
     unsafe fn gather_corner(v: &[u16], i: Self::I, m: Self::M, active: Self::M) -> (Self::F, Self::F);
 }
 
-/// Rays [`leap`] walks at once: two vectors of 16 lanes, whose independent chains of code reads
+/// Rays [`leap`] walks at once: four vectors of 16 lanes, whose independent chains of code reads
 /// overlap (each step of a walk waits for its read).
-pub(crate) const WALKERS: usize = 2 * LANES;
+pub(crate) const WALKERS: usize = 4 * LANES;
 
 /// Rays of a group in lanes for [`leap`]: where each one is and how its walker counts.
 #[derive(Clone, Debug)]
@@ -302,7 +302,7 @@ pub(crate) fn leap(
     simd: Simd,
     ctx: &LeapContext,
     lanes: &mut LeapLanes,
-    live: u32,
+    live: u64,
     fetches: &mut u64,
     stop: &mut dyn FnMut(usize, i32, u8) -> Option<i32>,
 ) -> bool {
@@ -323,17 +323,17 @@ pub(crate) fn leap(
     }
 }
 
-/// [`leap`] for the two vectors of lanes `at .. at + L::N` and `at + L::N .. at + 2·L::N`, stepped
-/// in turn so that their code reads are in flight together.
+/// [`leap`] for the `V` vectors of lanes from `at` (`at .. at + L::N`, …), stepped in turn so that
+/// their code reads are in flight together.
 ///
 /// # Safety
 /// Runs with `L`'s instruction set; `ctx.codes` is padded by 3 bytes.
 #[inline(always)]
-pub(crate) unsafe fn leap_lanes<L: Lanes>(
+pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
     ctx: &LeapContext,
     lanes: &mut LeapLanes,
     at: usize,
-    live: u32,
+    live: u64,
     fetches: &mut u64,
     stop: &mut dyn FnMut(usize, i32, u8) -> Option<i32>,
 ) {
@@ -342,28 +342,20 @@ pub(crate) unsafe fn leap_lanes<L: Lanes>(
     let max = [L::splat(ctx.max[0]), L::splat(ctx.max[1]), L::splat(ctx.max[2])];
     let (one, three) = (L::isplat(1), L::isplat(3));
     let (row, slice) = (L::isplat(ctx.brick_row), L::isplat(ctx.brick_slice));
-    let lane_bits = ((1u64 << L::N) - 1) as u32;
-    let first = [at, at + L::N];
-    let vector = |v: usize| {
-        let at = first[v];
-        (
-            [L::load(&lanes.o[0], at), L::load(&lanes.o[1], at), L::load(&lanes.o[2], at)],
-            [L::load(&lanes.d[0], at), L::load(&lanes.d[1], at), L::load(&lanes.d[2], at)],
-            L::iadd(L::iload(&lanes.k1, at), one),
-            L::iload(&lanes.per_voxel, at),
-            L::iload(&lanes.margin, at),
-        )
-    };
-    let (o0, d0, end0, pv0, m0) = vector(0);
-    let (o1, d1, end1, pv1, m1) = vector(1);
-    let (o, d, end, per_voxel, margin) = ([o0, o1], [d0, d1], [end0, end1], [pv0, pv1], [m0, m1]);
-    let mut k = [L::iload(&lanes.k, first[0]), L::iload(&lanes.k, first[1])];
-    let mut live = [L::from_bits((live >> first[0]) & lane_bits), L::from_bits((live >> first[1]) & lane_bits)];
+    let lane_bits = (1u64 << L::N) - 1;
+    let first: [usize; V] = std::array::from_fn(|v| at + v * L::N);
+    let o: [[L::F; 3]; V] = std::array::from_fn(|v| std::array::from_fn(|a| L::load(&lanes.o[a], first[v])));
+    let d: [[L::F; 3]; V] = std::array::from_fn(|v| std::array::from_fn(|a| L::load(&lanes.d[a], first[v])));
+    let end: [L::I; V] = std::array::from_fn(|v| L::iadd(L::iload(&lanes.k1, first[v]), one));
+    let per_voxel: [L::I; V] = std::array::from_fn(|v| L::iload(&lanes.per_voxel, first[v]));
+    let margin: [L::I; V] = std::array::from_fn(|v| L::iload(&lanes.margin, first[v]));
+    let mut k: [L::I; V] = std::array::from_fn(|v| L::iload(&lanes.k, first[v]));
+    let mut live: [L::M; V] = std::array::from_fn(|v| L::from_bits(((live >> first[v]) & lane_bits) as u32));
     loop {
-        let mut code = [L::isplat(0); 2];
-        let mut stopped = [0u32; 2];
+        let mut code = [L::isplat(0); V];
+        let mut stopped = [0u32; V];
         let mut any = false;
-        for v in 0..2 {
+        for v in 0..V {
             // Lanes still inside their ray.
             live[v] = L::and(live[v], L::ilt(k[v], end[v]));
             if L::bits(live[v]) == 0 {
@@ -401,7 +393,7 @@ pub(crate) unsafe fn leap_lanes<L: Lanes>(
         if !any {
             break;
         }
-        for v in 0..2 {
+        for v in 0..V {
             if stopped[v] == 0 {
                 continue;
             }
@@ -422,8 +414,9 @@ pub(crate) unsafe fn leap_lanes<L: Lanes>(
             live[v] = L::from_bits(keep);
         }
     }
-    L::istore(k[0], &mut lanes.k, first[0]);
-    L::istore(k[1], &mut lanes.k, first[1]);
+    for v in 0..V {
+        L::istore(k[v], &mut lanes.k, first[v]);
+    }
 }
 
 #[inline(always)]
