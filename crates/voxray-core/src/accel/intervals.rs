@@ -76,7 +76,8 @@ pub(crate) const FIXED: u32 = 16;
 
 /// `x` in the walker's fixed point, rounded down; steps below 2⁻²⁴ voxel count as that.
 fn fixed(x: f64) -> i64 {
-    (x.min((1u64 << 24) as f64) * (1u64 << FIXED) as f64).floor() as i64
+    // Non-negative (or NaN, giving 0), so truncation is the floor, without a libm call.
+    (x.min((1u64 << 24) as f64) * (1u64 << FIXED) as f64) as i64
 }
 
 /// Cuts one ray into intervals from the coding array.

@@ -49,6 +49,18 @@ impl OpacityCorrection {
     }
 }
 
+/// `x.floor()`, exactly, without the libm call baseline x86-64 makes for it (it has no rounding
+/// instruction): truncation where that is exact, adjusted down for negative fractions.
+#[inline]
+fn floor(x: f64) -> f64 {
+    if x.abs() < (1u64 << 52) as f64 {
+        let t = x as i64 as f64;
+        if t > x { t - 1.0 } else { t }
+    } else {
+        x.floor()
+    }
+}
+
 /// One resampled point: opacity, and for non-zero opacity its shading and material colour.
 #[derive(Clone, Copy, Debug, Default)]
 struct Sample {
@@ -386,8 +398,8 @@ impl<'a> Kernel<'a> {
         if !(t0 <= t1) {
             return None;
         }
-        let k0 = (t0 / self.step).ceil();
-        let k1 = (t1 / self.step).floor();
+        let k0 = -floor(-t0 / self.step);
+        let k1 = floor(t1 / self.step);
         if !(k0 <= k1) || !k0.is_finite() || !k1.is_finite() {
             return None;
         }
@@ -523,6 +535,7 @@ impl<'a> Kernel<'a> {
     }
 
     /// Starts a ray: `None` if it misses the volume.
+    #[inline(always)]
     fn begin(&self, ray: &Ray, stats: &mut Stats) -> Option<RayWalk<'a>> {
         stats.rays += 1;
         let (m, b) = self.index_from_scene;
