@@ -69,6 +69,30 @@ proptest! {
         prop_assert!(b.stats.samples <= a.stats.samples);
     }
 
+    /// Method `old` runs dense samples through non-empty voxels by their distance to the nearest
+    /// empty one, with a fetch per run: it takes exactly the samples of a walk that fetches at every
+    /// sample in material (the same coding with every non-empty distance 0), so the same image
+    /// bytes and sample count, with no more fetches.
+    #[test]
+    fn dense_runs_take_the_samples_of_a_fetch_per_sample(
+        dims in (4usize..20, 4usize..20, 4usize..20),
+        cells in proptest::collection::vec(prop_oneof![2 => Just(0u16), 3 => 1u16..=65535], 1..200),
+        az in 0.0f64..360.0, el in -80.0f64..80.0, perspective in any::<bool>(), step in prop_oneof![Just(0.5), 0.2f64..1.5],
+    ) {
+        let o = random_volume([dims.0, dims.1, dims.2], &cells);
+        let runs = Coding::build(&o, Encoder::None, 0.015);
+        let flat: Vec<u8> = runs.linear_codes().iter().map(|&c| if c & NON_EMPTY != 0 { NON_EMPTY } else { c }).collect();
+        let stats = runs.stats().clone();
+        let single = Coding::from_parts(o.dims(), flat, Encoder::None, 0.015, stats).unwrap();
+        let settings = RenderSettings { method: Method::Old, early_termination: 1.0, step, ..RenderSettings::default() };
+        let (a, b) = (scene(&o, &runs, settings), scene(&o, &single, settings));
+        let cam = camera(&a, az, el, perspective);
+        let (a, b) = (render(&a, &cam, 24, 20), render(&b, &cam, 24, 20));
+        prop_assert!(a.image == b.image, "dense runs changed the image");
+        prop_assert_eq!(a.stats.samples, b.stats.samples);
+        prop_assert!(a.stats.fetches <= b.stats.fetches);
+    }
+
     /// On random volumes too, the 26-direction search never finds less coherence than the full one
     /// (its directions are a subset, with the same start rule).
     #[test]

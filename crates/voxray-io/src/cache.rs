@@ -20,7 +20,8 @@ const MAGIC: &[u8; 8] = b"VXRYCODE";
 const VERSION: u32 = 1;
 const HEADER: usize = 8 + 4 + 32 + 24 + 1 + 8 + 32 + 8;
 
-/// What a cache entry is for: the data, the transfer function, the encoder and its bound.
+/// What a cache entry is for: the data, the transfer function, the encoder and its bound, and the
+/// revision of the coding itself ([`voxray_core::accel::CODING_REVISION`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Key(pub [u8; 32]);
 
@@ -29,6 +30,8 @@ impl Key {
     pub fn new(volume: &Volume, tf: &TransferFunction, encoder: Encoder, bound: f64) -> Key {
         let mut h = blake3::Hasher::new();
         h.update(b"voxray coding key v1");
+        // What the codes mean: a coding from a build that encoded differently is stale.
+        h.update(&voxray_core::accel::CODING_REVISION.to_le_bytes());
         // The data: dims, type, stored voxels and value scaling (geometry does not change codes).
         for d in volume.dims() {
             h.update(&(d as u64).to_le_bytes());

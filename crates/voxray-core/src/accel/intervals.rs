@@ -140,10 +140,14 @@ impl<'a> Walker<'a> {
                 return Interval::Empty { end: k + j + 1 };
             }
         } else if d >= 1 {
-            let n = ((d * self.per_voxel) >> FIXED).min(last - k);
             if !self.coherent {
-                return Interval::Dense { end: k + n.max(1) };
+                // A dense run: samples k + j with j·step ≤ d − 1 − margin have base voxels within
+                // d − 1 of this one, all non-empty (d never exceeds the distance to the nearest
+                // empty voxel), so the one-at-a-time walk would take each of them densely too.
+                let j = (((d - 1) * self.per_voxel - self.margin) >> FIXED).min(last - k).max(0);
+                return Interval::Dense { end: k + j + 1 };
             }
+            let n = ((d * self.per_voxel) >> FIXED).min(last - k);
             // Fig. 4.27 counts coherence in samples and takes a segment from 2 on: here, a segment
             // whenever the coherent length holds at least two sub-samples.
             if n >= 2 {

@@ -5,11 +5,13 @@
 //! distance from its cell (the voxel and its +x, +y, +z neighbours: the 8 corners a sample at the
 //! voxel reads) to the nearest non-empty voxel; with the flag set, the 7 bits hold the voxel's coherence
 //! distance: along any ray through it, opacity stays within the EDC bound of a straight line for that
-//! many voxels (chessboard length).
+//! many voxels (chessboard length). A coding without coherence ([`Encoder::None`], space leaping
+//! only) holds there the voxel's chessboard distance to the nearest empty voxel instead, by which
+//! method `old` takes runs of dense samples per fetch.
 //!
 //! Invariants: leap distances are exact chessboard distances of cells (capped at 127), so skipping by
-//! them is exact (see [`intervals`]); coherence distances never exceed the distance to the nearest empty
-//! voxel (0 means no coherence).
+//! them is exact (see [`intervals`]); a non-empty voxel's distance never exceeds its distance to the
+//! nearest empty voxel (0 means no coherence).
 
 pub mod edc;
 pub mod intervals;
@@ -23,6 +25,10 @@ use serde::{Deserialize, Serialize};
 use crate::transfer::OpacityVolume;
 use minmax::{INF, transform_3d};
 
+/// Revision of what a coding array holds: raised whenever an encoder or the meaning of a code
+/// changes, so that codings stored by an older build (the encoding cache keys on it) are not used.
+pub const CODING_REVISION: u32 = 2;
+
 /// Flag of a non-empty voxel's code.
 pub const NON_EMPTY: u8 = 0x80;
 /// Largest distance a code holds.
@@ -32,7 +38,8 @@ pub const MAX_DISTANCE: u8 = 127;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Encoder {
-    /// No coherence: every non-empty voxel gets distance 0 (space leaping only).
+    /// No coherence (space leaping only): every non-empty voxel holds its distance to the nearest
+    /// empty voxel, which method `old` runs dense samples by.
     None,
     /// Taylor-expansion EDC (§4.4.3) with a sound flood fill; the default.
     Taylor,
@@ -176,14 +183,15 @@ impl Coding {
             transform_3d(&mut inside, dims);
             inside
         };
-        let brute_start = matches!(encoder, Encoder::Brute | Encoder::Dir26).then(inside);
+        let start = matches!(encoder, Encoder::None | Encoder::Brute | Encoder::Dir26).then(inside);
         let distance_ms = t.elapsed().as_secs_f64() * 1e3;
 
         let t = Instant::now();
-        let coherence = match (encoder, &brute_start) {
+        let coherence = match (encoder, start) {
             (Encoder::Taylor, _) => edc::taylor::encode(opacity, bound),
-            (Encoder::Brute, Some(start)) => edc::brute::encode(opacity, start, bound, edc::brute::Directions::All),
-            (Encoder::Dir26, Some(start)) => edc::brute::encode(opacity, start, bound, edc::brute::Directions::Axes26),
+            (Encoder::Brute, Some(start)) => edc::brute::encode(opacity, &start, bound, edc::brute::Directions::All),
+            (Encoder::Dir26, Some(start)) => edc::brute::encode(opacity, &start, bound, edc::brute::Directions::Axes26),
+            (Encoder::None, Some(inside)) => inside,
             _ => vec![0u8; op.len()],
         };
         // Every encoder's distances are capped at the volume's longest edge (no ray segment inside it
@@ -191,7 +199,9 @@ impl Coding {
         let cap = edc::brute::coherence_cap(dims);
         let codes: Vec<u8> = (0..op.len())
             .into_par_iter()
-            .map(|i| if op[i] == 0 { leap[i].min(MAX_DISTANCE) } else { NON_EMPTY | coherence[i].min(cap) })
+            .map(|i| {
+                if op[i] == 0 { leap[i].min(MAX_DISTANCE) } else { NON_EMPTY | coherence[i].min(cap).min(MAX_DISTANCE) }
+            })
             .collect();
         let edc_ms = t.elapsed().as_secs_f64() * 1e3;
         let (non_empty, sum) = codes
@@ -203,7 +213,7 @@ impl Coding {
             distance_ms,
             edc_ms,
             non_empty,
-            avg_coherence: if non_empty > 0 { sum as f64 / non_empty as f64 } else { 0.0 },
+            avg_coherence: if non_empty > 0 && encoder != Encoder::None { sum as f64 / non_empty as f64 } else { 0.0 },
         };
         Coding::assemble(dims, codes, encoder, bound, stats)
     }

@@ -13,8 +13,8 @@ use glam::{Vec3, Vec3A};
 use super::lanes::{self, Batch, Evaluated, LANES, LaneContext, LeapContext, LeapLanes, Simd, WALKERS};
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
-use crate::accel::Bricks;
 use crate::accel::intervals::{Interval, Method, Walker};
+use crate::accel::{Bricks, Encoder};
 use crate::camera::Ray;
 use crate::shade::{Shader, Shading};
 use crate::transfer::VoxelColor;
@@ -267,6 +267,8 @@ pub struct Kernel<'a> {
     codes: Option<(&'a [u8], Bricks)>,
     dims: [usize; 3],
     method: Method,
+    /// Whether walkers cut coherent segments: method `new` on a coding with coherence distances.
+    coherent: bool,
     segments: SegmentMode,
     by_opacity: bool,
     index_from_scene: (glam::DMat3, glam::DVec3),
@@ -322,6 +324,7 @@ impl<'a> Kernel<'a> {
             codes,
             dims: d,
             method: s.method,
+            coherent: s.method == Method::New && scene.coding.is_some_and(|c| c.encoder() != Encoder::None),
             segments: s.segments,
             by_opacity: matches!(scene.opacity.color(), crate::transfer::VoxelColor::ByOpacity { .. }),
             index_from_scene: scene.index_from_scene,
@@ -547,7 +550,7 @@ impl<'a> Kernel<'a> {
         let step = self.step as f32;
         let walker = match (self.method, self.codes) {
             (Method::Reference, _) | (_, None) => None,
-            (m, Some((codes, bricks))) => Some(Walker::new(codes, bricks, self.dims, d_idx * step, m == Method::New)),
+            (_, Some((codes, bricks))) => Some(Walker::new(codes, bricks, self.dims, d_idx * step, self.coherent)),
         };
         Some(RayWalk {
             walker,
@@ -869,7 +872,7 @@ impl<'a> Kernel<'a> {
             return Vec::new();
         };
         let (o, d, step) = (origin.as_vec3(), dir.as_vec3(), self.step as f32);
-        let w = Walker::new(codes, bricks, self.dims, d * step, self.method == Method::New);
+        let w = Walker::new(codes, bricks, self.dims, d * step, self.coherent);
         let mut out = Vec::new();
         let mut k = k0;
         while k <= k1 {
