@@ -252,8 +252,13 @@ impl Accumulator {
     /// `T ← T·(1 − a)`.
     #[inline(always)]
     fn add(&mut self, a: f32, shading: &Shading, material: Vec3) {
+        self.add_shaded(a, Vec3A::from(shading.diffuse) * Vec3A::from(material) + Vec3A::from(shading.specular));
+    }
+
+    /// [`Accumulator::add`] of a colour already shaded.
+    #[inline(always)]
+    fn add_shaded(&mut self, a: f32, shaded: Vec3A) {
         let w = self.transparency * a;
-        let shaded = Vec3A::from(shading.diffuse) * Vec3A::from(material) + Vec3A::from(shading.specular);
         self.color += shaded * w;
         self.transparency *= 1.0 - a;
     }
@@ -285,6 +290,10 @@ pub struct Kernel<'a> {
     lanes: Option<LaneContext<'a>>,
     /// The coding array for walkers in SIMD lanes, where the lane path has them.
     leap: Option<LeapContext<'a>>,
+    /// Whether the lanes also weigh each sample for compositing (its corrected opacity and shaded
+    /// colour), with the correction's exponent ½ (`Some(true)`) or 1: where the lanes compute the
+    /// correction exactly.
+    weigh: Option<bool>,
 }
 
 impl<'a> Kernel<'a> {
@@ -318,6 +327,7 @@ impl<'a> Kernel<'a> {
             }
             _ => None,
         };
+        let correction = OpacityCorrection::new(s.step, s.reference_step);
         Kernel {
             sampler: Sampler::new(scene.opacity, s.interpolation),
             shader: &scene.shader,
@@ -331,10 +341,15 @@ impl<'a> Kernel<'a> {
             gradient_to_scene: scene.gradient_to_scene,
             extent: [(d[0] - 1) as f64, (d[1] - 1) as f64, (d[2] - 1) as f64],
             step: scene.step_length(),
-            correction: OpacityCorrection::new(s.step, s.reference_step),
+            correction,
             termination: if s.early_termination >= 1.0 { f32::INFINITY } else { s.early_termination as f32 },
             background: Vec3::new(s.background[0] as f32, s.background[1] as f32, s.background[2] as f32),
             simd,
+            weigh: match (&lanes, correction.exponent) {
+                (Some(_), 0.5) => Some(true),
+                (Some(_), 1.0) => Some(false),
+                _ => None,
+            },
             lanes,
             leap,
         }
@@ -529,8 +544,12 @@ impl<'a> Kernel<'a> {
                     }
                 }
             }
+            if let Some(half) = self.weigh {
+                lanes::weigh(self.simd, half, out);
+            }
             return;
         }
+        debug_assert!(self.weigh.is_none(), "weighing needs the lanes");
         for i in 0..batch.n {
             let (p, pos) = at(i);
             self.sample(p, pos, view).put(out, i);
@@ -572,7 +591,7 @@ impl<'a> Kernel<'a> {
     /// (terminated early or past its last sample).
     fn composite_batch(&self, walk: &mut RayWalk, events: &Events, out: &Evaluated, stats: &mut Stats) -> bool {
         let carried = walk.carried;
-        let mut take = |slot: Slot| match slot {
+        let take = |slot: Slot, stats: &mut Stats| match slot {
             Slot::Fresh(i) => {
                 let s = Sample::get(out, i);
                 stats.samples += 1;
@@ -585,12 +604,29 @@ impl<'a> Kernel<'a> {
         for &event in &events.list[..events.n] {
             let done = match event {
                 Event::Dense(slot) => {
-                    let s = take(slot);
                     stats.composited += 1;
-                    s.alpha > 0.0 && self.composite(&mut walk.acc, s.alpha, &s.shading, s.color)
+                    match slot {
+                        // The lanes weighed the batch's samples: opacity corrected, colour shaded.
+                        Slot::Fresh(i) | Slot::Reused(i) if self.weigh.is_some() => {
+                            let alpha = out.alpha[i];
+                            if let Slot::Fresh(_) = slot {
+                                stats.samples += 1;
+                                stats.shaded += (alpha > 0.0) as u64;
+                            }
+                            alpha > 0.0 && {
+                                let shaded = Vec3A::new(out.shaded[0][i], out.shaded[1][i], out.shaded[2][i]);
+                                walk.acc.add_shaded(out.weight[i], shaded);
+                                1.0 - walk.acc.transparency >= self.termination
+                            }
+                        }
+                        _ => {
+                            let s = take(slot, stats);
+                            s.alpha > 0.0 && self.composite(&mut walk.acc, s.alpha, &s.shading, s.color)
+                        }
+                    }
                 }
                 Event::Segment { s0, s1, n } => {
-                    let (a, b) = (take(s0), take(Slot::Fresh(s1)));
+                    let (a, b) = (take(s0, stats), take(Slot::Fresh(s1), stats));
                     stats.segments += 1;
                     stats.composited += n as u64;
                     self.composite_segment(&mut walk.acc, &a, &b, n)

@@ -2,7 +2,7 @@
 
 use std::arch::x86_64::*;
 
-use super::{Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes};
+use super::{Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes, weigh_lanes};
 
 /// AVX2 vectors of 8 lanes; masks are all-ones float lanes.
 pub(super) struct Avx2;
@@ -246,5 +246,17 @@ pub(super) unsafe fn resample(ctx: &LaneContext, batch: &Batch, out: &mut Evalua
         // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
         unsafe { evaluate_lanes::<Avx2, false>(ctx, [0.0; 3], batch, at, out) };
         at += Avx2::N;
+    }
+}
+
+/// [`super::weigh`].
+///
+/// # Safety
+/// The CPU has AVX2.
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn weigh(half: bool, out: &mut Evaluated) {
+    for at in (0..super::LANES).step_by(Avx2::N) {
+        // SAFETY: the instruction set is enabled here.
+        unsafe { weigh_lanes::<Avx2>(half, out, at) };
     }
 }

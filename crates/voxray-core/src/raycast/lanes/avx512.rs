@@ -2,7 +2,7 @@
 
 use std::arch::x86_64::*;
 
-use super::{Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes};
+use super::{Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes, weigh_lanes};
 
 /// AVX-512F vectors of 16 lanes.
 pub(super) struct Avx512;
@@ -218,5 +218,17 @@ pub(super) unsafe fn resample(ctx: &LaneContext, batch: &Batch, out: &mut Evalua
         // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
         unsafe { evaluate_lanes::<Avx512, false>(ctx, [0.0; 3], batch, at, out) };
         at += Avx512::N;
+    }
+}
+
+/// [`super::weigh`].
+///
+/// # Safety
+/// The CPU has AVX-512F.
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn weigh(half: bool, out: &mut Evaluated) {
+    for at in (0..super::LANES).step_by(Avx512::N) {
+        // SAFETY: the instruction set is enabled here.
+        unsafe { weigh_lanes::<Avx512>(half, out, at) };
     }
 }

@@ -107,6 +107,10 @@ pub(crate) struct Evaluated {
     pub color: [[f32; LANES]; 3],
     /// Bit `i`: lane `i` has non-zero opacity but its gradient needs the scalar border taps.
     pub scalar: u32,
+    /// For compositing, where [`weigh`] ran: the corrected opacity `α'` and the shaded colour
+    /// `diffuse·color + specular` (meaningless where the opacity is 0).
+    pub weight: [f32; LANES],
+    pub shaded: [[f32; LANES]; 3],
 }
 
 /// The read-only inputs of the lanes: the opacity volume, the gradient's scene transform and the
@@ -156,6 +160,45 @@ pub(crate) fn evaluate(simd: Simd, ctx: &LaneContext, view: [f32; 3], batch: &Ba
             true
         }
         _ => false,
+    }
+}
+
+/// Weighs every lane of `out` for compositing, as `Kernel::composite` does a sample: the opacity
+/// corrected to `1 − √(1 − α)` (`half`) or kept (exponent 1), 1 at `α ≥ 1`; and the shaded colour
+/// `diffuse·color + specular`. Returns false when the path is not compiled in.
+pub(crate) fn weigh(simd: Simd, half: bool, out: &mut Evaluated) -> bool {
+    match simd {
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2 => {
+            // SAFETY: `simd` was resolved against the running CPU's features.
+            unsafe { avx2::weigh(half, out) };
+            true
+        }
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => {
+            // SAFETY: as above.
+            unsafe { avx512::weigh(half, out) };
+            true
+        }
+        _ => false,
+    }
+}
+
+/// [`weigh`] for lanes `at .. at + L::N`.
+///
+/// # Safety
+/// Runs with `L`'s instruction set.
+#[inline(always)]
+pub(crate) unsafe fn weigh_lanes<L: Lanes>(half: bool, out: &mut Evaluated, at: usize) {
+    let one = L::splat(1.0);
+    let alpha = L::load(&out.alpha, at);
+    let corrected = if half { L::sub(one, L::sqrt(L::sub(one, alpha))) } else { alpha };
+    L::store(L::select(L::gt(one, alpha), corrected, one), &mut out.weight, at);
+    for c in 0..3 {
+        let d = L::load(&out.diffuse[c], at);
+        let m = L::load(&out.color[c], at);
+        let s = L::load(&out.specular[c], at);
+        L::store(L::add(L::mul(d, m), s), &mut out.shaded[c], at);
     }
 }
 
