@@ -82,7 +82,7 @@ proptest! {
         let o = random_volume([dims.0, dims.1, dims.2], &cells);
         let runs = Coding::build(&o, Encoder::None, 0.015);
         let flat: Vec<u8> = runs.linear_codes().iter().map(|&c| if c & NON_EMPTY != 0 { NON_EMPTY } else { c }).collect();
-        let stats = runs.stats().clone();
+        let stats = *runs.stats();
         let single = Coding::from_parts(o.dims(), flat, Encoder::None, 0.015, stats).unwrap();
         let settings = RenderSettings { method: Method::Old, early_termination: 1.0, step, ..RenderSettings::default() };
         let (a, b) = (scene(&o, &runs, settings), scene(&o, &single, settings));
