@@ -439,7 +439,12 @@ impl<'a> Kernel<'a> {
     #[inline]
     fn composite(&self, acc: &mut Accumulator, alpha: f32, shading: &Shading, color: Vec3) -> bool {
         acc.add(self.correction.apply(alpha), shading, color);
-        // §3.2.3: early ray termination.
+        self.terminated(acc)
+    }
+
+    /// §3.2.3: early ray termination, once the accumulated opacity reaches the threshold.
+    #[inline(always)]
+    fn terminated(&self, acc: &Accumulator) -> bool {
         1.0 - acc.transparency >= self.termination
     }
 
@@ -513,7 +518,7 @@ impl<'a> Kernel<'a> {
         }
         acc.color += Vec3A::from(sum * (h / 3.0 * acc.transparency));
         acc.transparency *= (-depth_before(nf)).exp();
-        1.0 - acc.transparency >= self.termination
+        self.terminated(acc)
     }
 
     /// Fills `scratch.out` with the samples at `scratch.batch`'s positions: in SIMD lanes where the
@@ -616,7 +621,7 @@ impl<'a> Kernel<'a> {
                             alpha > 0.0 && {
                                 let shaded = Vec3A::new(out.shaded[0][i], out.shaded[1][i], out.shaded[2][i]);
                                 walk.acc.add_shaded(out.weight[i], shaded);
-                                1.0 - walk.acc.transparency >= self.termination
+                                self.terminated(&walk.acc)
                             }
                         }
                         _ => {
