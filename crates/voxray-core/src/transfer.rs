@@ -407,9 +407,8 @@ pub fn classify(volume: &Volume, tf: &TransferFunction) -> OpacityVolume {
         let op_lut: Vec<u16> = (0..len).map(|k| opacity_of((base + k as i64) as f64)).collect();
         let col_lut: Vec<[u8; 4]> =
             if per_voxel { (0..len).map(|k| color_of((base + k as i64) as f64)).collect() } else { Vec::new() };
-        let slot = |i: usize| (s.get_f64(i) as i64 - base) as usize;
-        let colors = if per_voxel { par_map(s.len(), |i| col_lut[slot(i)]) } else { Vec::new() };
-        (par_map(s.len(), |i| op_lut[slot(i)]), colors)
+        let colors = if per_voxel { s.lookup(base, &col_lut) } else { Vec::new() };
+        (s.lookup(base, &op_lut), colors)
     } else {
         let colors = if per_voxel { par_map(s.len(), |i| color_of(s.get_f64(i))) } else { Vec::new() };
         (par_map(s.len(), |i| opacity_of(s.get_f64(i))), colors)

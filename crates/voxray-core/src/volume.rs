@@ -11,7 +11,11 @@
 //! voxel. Readers rely on [`Volume::new`] to enforce it.
 
 use glam::{DMat3, DVec3};
+use rayon::prelude::*;
 use thiserror::Error;
+
+/// Voxels per parallel task of the whole-volume scans.
+const CHUNK: usize = 1 << 16;
 
 /// The storage type of one voxel, as found in the file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -167,18 +171,33 @@ impl Scalars {
         with_scalars!(self, v => v.iter().map(|x| *x as f32).collect())
     }
 
-    /// Minimum and maximum stored value (`None` when empty).
+    /// Minimum and maximum stored value (`None` when empty), NaNs ignored; in parallel chunks.
+    #[allow(clippy::unnecessary_cast)] // the macro casts every type, f64 included
     pub fn min_max(&self) -> Option<(f64, f64)> {
         if self.is_empty() {
             return None;
         }
-        let mut lo = f64::INFINITY;
-        let mut hi = f64::NEG_INFINITY;
-        self.for_each_f64(|_, x| {
-            lo = lo.min(x);
-            hi = hi.max(x);
-        });
-        Some((lo, hi))
+        let fold = |(lo, hi): (f64, f64), (a, b): (f64, f64)| (lo.min(a), hi.max(b));
+        let none = (f64::INFINITY, f64::NEG_INFINITY);
+        Some(with_scalars!(self, v => v
+            .par_chunks(CHUNK)
+            .map(|c| c.iter().fold(none, |acc, &x| fold(acc, (x as f64, x as f64))))
+            .reduce(|| none, fold)))
+    }
+
+    /// `lut[stored − base]` for every voxel, in parallel; the stored value is taken as `f64`, then
+    /// truncated, as [`Scalars::get_f64`] gives it. Every voxel's slot must lie in `lut`.
+    #[allow(clippy::unnecessary_cast)] // the macro casts every type, f64 included
+    pub fn lookup<T: Copy + Default + Send + Sync>(&self, base: i64, lut: &[T]) -> Vec<T> {
+        with_scalars!(self, v => {
+            let mut out = vec![T::default(); v.len()];
+            out.par_chunks_mut(CHUNK).zip(v.par_chunks(CHUNK)).for_each(|(o, s)| {
+                for (o, &x) in o.iter_mut().zip(s) {
+                    *o = lut[((x as f64) as i64 - base) as usize];
+                }
+            });
+            out
+        })
     }
 }
 
@@ -513,6 +532,22 @@ pub const IDENTITY_ROWS: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The parallel scans agree with the per-voxel ones across chunk boundaries: signed values
+    /// below zero, NaNs ignored by the range.
+    #[test]
+    fn parallel_range_and_lookup_match_the_voxels() {
+        let n = 3 * CHUNK + 17;
+        let s = Scalars::I16((0..n).map(|i| ((i * 7919) % 1000) as i16 - 500).collect());
+        assert_eq!(s.min_max(), Some((-500.0, 499.0)));
+        let lut: Vec<u32> = (0..1000).map(|k| k * 3 + 1).collect();
+        let want: Vec<u32> = (0..n).map(|i| lut[(s.get_f64(i) as i64 + 500) as usize]).collect();
+        assert_eq!(s.lookup(-500, &lut), want);
+        let mut f: Vec<f32> = (0..n).map(|i| i as f32 * 0.5 - 3.0).collect();
+        f[CHUNK + 5] = f32::NAN;
+        f[0] = f32::NAN;
+        assert_eq!(Scalars::F32(f).min_max(), Some((-2.5, (n - 1) as f64 * 0.5 - 3.0)));
+    }
 
     #[test]
     fn rejects_bad_parts() {
