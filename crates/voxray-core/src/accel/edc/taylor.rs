@@ -121,11 +121,17 @@ pub fn radius(m: f32, err_max: f64) -> u8 {
 /// shows 1 is not enough there and this is.
 const TRILINEAR_FACTOR: f32 = 1.5;
 
+/// The largest second difference `M` of quantised opacities: `|a + b − 2c|` with `a, b, c ≤ 65535`.
+const MAX_BOUND: i32 = 2 * u16::MAX as i32;
+
 /// Coherence distances of every voxel, already capped by the distance to the nearest empty voxel.
 pub fn encode(opacity: &OpacityVolume, err_max: f64) -> Vec<u8> {
     // Pass 1 (eq. 4.18): a radius per voxel from its local second differences.
     let scale = TRILINEAR_FACTOR / crate::transfer::OPACITY_ONE;
-    let field: Vec<u8> = map_bound(opacity, |m| radius(m as f32 * scale, err_max));
+    // `M` is a whole number of quantised opacity units, at most |a + b − 2c| ≤ 2·65535: a table of
+    // the radius of every possible `M` (131 071 cube roots) instead of one per voxel.
+    let table: Vec<u8> = (0..=MAX_BOUND).map(|m| radius(m as f32 * scale, err_max)).collect();
+    let field: Vec<u8> = map_bound(opacity, |m| table[m as usize]);
     // A segment of length r from v crosses cells whose corners lie within r of v: take each voxel's
     // radius as the smallest in its 3×3×3 neighbourhood, so the fill below covers them all.
     let mut field = neighbour_min(&field, opacity.dims(), true);
