@@ -522,7 +522,7 @@ impl<'a> Kernel<'a> {
     }
 
     /// Fills `scratch.out` with the samples at `scratch.batch`'s positions: in SIMD lanes where the
-    /// kernel has them, the border lanes and per-voxel colours scalar; all scalar otherwise.
+    /// kernel has them (per-voxel colours scalar); all scalar otherwise.
     fn evaluate(&self, scratch: &mut Scratch, view: Vec3) {
         let (batch, out) = (&scratch.batch, &mut scratch.out);
         let at = |i: usize| {
@@ -532,13 +532,6 @@ impl<'a> Kernel<'a> {
         if let Some(ctx) = &self.lanes
             && lanes::evaluate(self.simd, ctx, view.to_array(), batch, out)
         {
-            let mut left = out.scalar & ((1u32 << batch.n) - 1);
-            while left != 0 {
-                let i = left.trailing_zeros() as usize;
-                let (p, pos) = at(i);
-                self.sample(p, pos, view).put(out, i);
-                left &= left - 1;
-            }
             if ctx.tint.is_none() {
                 for i in 0..batch.n {
                     if out.alpha[i] > 0.0 {

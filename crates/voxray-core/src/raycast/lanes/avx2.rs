@@ -206,7 +206,6 @@ unsafe impl Lanes for Avx2 {
 /// The CPU has AVX2; `ctx` satisfies [`LaneContext::supports`].
 #[target_feature(enable = "avx2")]
 pub(super) unsafe fn evaluate(ctx: &LaneContext, view: [f32; 3], batch: &Batch, out: &mut Evaluated) {
-    out.scalar = 0;
     let mut at = 0;
     while at < batch.n {
         // SAFETY: AVX2 is enabled here; the caller vouches for `ctx`.

@@ -185,7 +185,6 @@ unsafe impl Lanes for Avx512 {
 /// The CPU has AVX-512F; `ctx` satisfies [`LaneContext::supports`].
 #[target_feature(enable = "avx512f")]
 pub(super) unsafe fn evaluate(ctx: &LaneContext, view: [f32; 3], batch: &Batch, out: &mut Evaluated) {
-    out.scalar = 0;
     // SAFETY: AVX-512F is enabled here; the caller vouches for `ctx`.
     unsafe { evaluate_lanes::<Avx512, true>(ctx, view, batch, 0, out) };
 }

@@ -4,8 +4,8 @@
 //!
 //! Invariant: every lane performs the scalar kernel's IEEE operations in the scalar kernel's order
 //! (no fused multiply-add, no approximate reciprocals), so a lane's result is bit-identical to
-//! [`super::Kernel`]'s scalar sample. Lanes the vector code does not cover — cells at the volume's
-//! border, whose gradient takes the six clamped taps — are flagged for the caller to compute scalar.
+//! [`super::Kernel`]'s scalar sample, cells at the volume's border included (their gradient takes
+//! the six clamped trilinear taps, as the scalar one does).
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
@@ -98,15 +98,13 @@ impl Batch {
 }
 
 /// What the lanes computed: opacity, shading terms and material colour per lane (all zero where the
-/// opacity is zero), and the lanes left for the scalar kernel.
+/// opacity is zero), and the compositing weights where [`weigh`] ran.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct Evaluated {
     pub alpha: [f32; LANES],
     pub diffuse: [[f32; LANES]; 3],
     pub specular: [[f32; LANES]; 3],
     pub color: [[f32; LANES]; 3],
-    /// Bit `i`: lane `i` has non-zero opacity but its gradient needs the scalar border taps.
-    pub scalar: u32,
     /// For compositing, where [`weigh`] ran: the corrected opacity `α'` and the shaded colour
     /// `diffuse·color + specular` (meaningless where the opacity is 0).
     pub weight: [f32; LANES],
@@ -462,6 +460,62 @@ pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
     }
 }
 
+/// A cell as `Sampler::cell` takes it and the trilinear interpolant in it (before scaling).
+struct Trilinear<L: Lanes> {
+    i: [L::I; 3],
+    f: [L::F; 3],
+    base: L::I,
+    /// The x pairs of the rows `(dy, dz)` = (0, 0), (1, 0), (0, 1), (1, 1).
+    corners: [(L::F, L::F); 4],
+    raw: L::F,
+}
+
+/// `Sampler::trilinear(Sampler::cell(q))` in the lanes of `active` (the others read nothing).
+///
+/// # Safety
+/// Runs with `L`'s instruction set; `ctx` satisfies [`LaneContext::supports`] and its `opacity` has
+/// `dims` voxels.
+#[inline(always)]
+unsafe fn trilinear<L: Lanes>(ctx: &LaneContext, q: [L::F; 3], active: L::M) -> Trilinear<L> {
+    let zero = L::splat(0.0);
+    let mut p = [zero; 3];
+    let mut f = [zero; 3];
+    let mut i = [L::isplat(0); 3];
+    let mut has_next = [L::gt(zero, zero); 3];
+    for a in 0..3 {
+        // `Vec3::clamp`: max with 0, then min with the far face.
+        p[a] = L::min(L::max(q[a], zero), L::splat(ctx.max[a]));
+        i[a] = L::to_int(p[a]);
+        f[a] = L::sub(p[a], L::to_float(i[a]));
+        has_next[a] = L::ilt(L::iadd(i[a], L::isplat(1)), L::isplat(ctx.dims[a]));
+    }
+    let (sy, sz) = (L::isplat(ctx.stride_y), L::isplat(ctx.stride_z));
+    let base = L::iadd(L::iadd(i[0], L::imul(i[1], sy)), L::imul(i[2], sz));
+    let zi = L::isplat(0);
+    let dy = L::iselect(has_next[1], sy, zi);
+    let dz = L::iselect(has_next[2], sz, zi);
+    // Corners: a lane without an x neighbour sits on the far x face, so its row index is at least 1
+    // (dims ≥ 4) and the pair ending there exists.
+    let v = ctx.opacity;
+    // SAFETY: the rows are clamped cell corners; see above.
+    let corners = unsafe {
+        [
+            L::gather_corner(v, base, has_next[0], active),
+            L::gather_corner(v, L::iadd(base, dy), has_next[0], active),
+            L::gather_corner(v, L::iadd(base, dz), has_next[0], active),
+            L::gather_corner(v, L::iadd(L::iadd(base, dz), dy), has_next[0], active),
+        ]
+    };
+    let [c00, c10, c01, c11] = corners;
+    let x00 = lerp::<L>(c00.0, c00.1, f[0]);
+    let x10 = lerp::<L>(c10.0, c10.1, f[0]);
+    let x01 = lerp::<L>(c01.0, c01.1, f[0]);
+    let x11 = lerp::<L>(c11.0, c11.1, f[0]);
+    let y0 = lerp::<L>(x00, x10, f[1]);
+    let y1 = lerp::<L>(x01, x11, f[1]);
+    Trilinear { i, f, base, corners, raw: lerp::<L>(y0, y1, f[2]) }
+}
+
 #[inline(always)]
 fn lerp<L: Lanes>(a: L::F, b: L::F, t: L::F) -> L::F {
     L::add(a, L::mul(t, L::sub(b, a)))
@@ -511,46 +565,18 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
 ) {
     let v = ctx.opacity;
     let zero = L::splat(0.0);
-    let mut p = [zero; 3];
-    let mut f = [zero; 3];
-    let mut i = [L::isplat(0); 3];
-    let mut has_next = [L::gt(zero, zero); 3];
+    // Lanes holding a sample of the batch.
+    let active = L::from_bits(((1u32 << batch.n.saturating_sub(at).min(L::N)) - 1) & ((1u32 << L::N) - 1));
+    let position = [L::load(&batch.p[0], at), L::load(&batch.p[1], at), L::load(&batch.p[2], at)];
+    // SAFETY: the caller's contract.
+    let cell = unsafe { trilinear::<L>(ctx, position, active) };
+    let Trilinear { i, f, base, corners: [c00, c10, c01, c11], raw } = cell;
     let mut interior = [L::gt(zero, zero); 3];
     for a in 0..3 {
-        // `Vec3::clamp`: max with 0, then min with the far face.
-        p[a] = L::min(L::max(L::load(&batch.p[a], at), zero), L::splat(ctx.max[a]));
-        i[a] = L::to_int(p[a]);
-        f[a] = L::sub(p[a], L::to_float(i[a]));
         let n = L::isplat(ctx.dims[a]);
-        has_next[a] = L::ilt(L::iadd(i[a], L::isplat(1)), n);
         interior[a] = L::and(L::ilt(L::isplat(0), i[a]), L::ilt(L::iadd(i[a], L::isplat(2)), n));
     }
     let (sy, sz) = (L::isplat(ctx.stride_y), L::isplat(ctx.stride_z));
-    let base = L::iadd(L::iadd(i[0], L::imul(i[1], sy)), L::imul(i[2], sz));
-    let zi = L::isplat(0);
-    let dy = L::iselect(has_next[1], sy, zi);
-    let dz = L::iselect(has_next[2], sz, zi);
-
-    // Trilinear opacity, as `Sampler::trilinear`. Corners: a lane without an x neighbour sits on
-    // the far x face, so its row index is at least 1 (dims ≥ 4) and the pair ending there exists.
-    // Lanes holding a sample of the batch.
-    let active = L::from_bits(((1u32 << batch.n.saturating_sub(at).min(L::N)) - 1) & ((1u32 << L::N) - 1));
-    // SAFETY: the rows are clamped cell corners; see above.
-    let (c00, c10, c01, c11) = unsafe {
-        (
-            L::gather_corner(v, base, has_next[0], active),
-            L::gather_corner(v, L::iadd(base, dy), has_next[0], active),
-            L::gather_corner(v, L::iadd(base, dz), has_next[0], active),
-            L::gather_corner(v, L::iadd(L::iadd(base, dz), dy), has_next[0], active),
-        )
-    };
-    let x00 = lerp::<L>(c00.0, c00.1, f[0]);
-    let x10 = lerp::<L>(c10.0, c10.1, f[0]);
-    let x01 = lerp::<L>(c01.0, c01.1, f[0]);
-    let x11 = lerp::<L>(c11.0, c11.1, f[0]);
-    let y0 = lerp::<L>(x00, x10, f[1]);
-    let y1 = lerp::<L>(x01, x11, f[1]);
-    let raw = lerp::<L>(y0, y1, f[2]);
     let alpha = L::mul(raw, L::splat(1.0 / OPACITY_ONE));
     let lit = L::gt(alpha, zero);
     L::store(L::select(lit, alpha, zero), &mut out.alpha, at);
@@ -564,7 +590,7 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
         return;
     }
     let inside = L::and(L::and(interior[0], interior[1]), interior[2]);
-    out.scalar |= L::bits(L::and_not(lit, inside)) << at;
+    let border = L::and_not(lit, inside);
 
     // Gradient, as `Sampler::gradient_interior`, on interior cells; other lanes read a safe
     // interior cell and are discarded. Every read below lies within one voxel below and two above
@@ -634,7 +660,22 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
         fz,
     );
     let inv = L::splat(1.0 / OPACITY_ONE);
-    let g = [L::mul(gx, inv), L::mul(gy, inv), L::mul(gz, inv)];
+    let mut g = [L::mul(gx, inv), L::mul(gy, inv), L::mul(gz, inv)];
+    if L::bits(border) != 0 {
+        // At the border, as `Sampler::gradient`: `(f(p + e) − f(p − e)) / 2` per axis, with the
+        // sample's own (unclamped) position and each tap a clamped trilinear sample.
+        let (one, half) = (L::splat(1.0), L::splat(0.5));
+        for a in 0..3 {
+            let (mut ahead, mut behind) = (position, position);
+            ahead[a] = L::add(position[a], one);
+            behind[a] = L::sub(position[a], one);
+            // SAFETY: the caller's contract.
+            let (plus, minus) =
+                unsafe { (trilinear::<L>(ctx, ahead, border).raw, trilinear::<L>(ctx, behind, border).raw) };
+            let d = L::sub(L::mul(plus, inv), L::mul(minus, inv));
+            g[a] = L::select(border, L::mul(d, half), g[a]);
+        }
+    }
     if !SHADE {
         // The resampling bound: the index-space gradient, unshaded.
         for (c, g) in g.iter().enumerate() {
