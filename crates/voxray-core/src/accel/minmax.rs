@@ -9,21 +9,18 @@
 //!
 //! Invariant: the result is exact. It is separable because `max` distributes over the three axes:
 //! `min_u max(|Δx|, |Δy|, |Δz|, f(u))` is three nested 1D transforms. Each 1D transform is O(n):
-//! `g` is 1-Lipschitz along the line, so `g(i + 1) ∈ {g(i) − 1, g(i), g(i) + 1}`, each candidate one
-//! window minimum, and the windows slide forward, so a monotone queue answers them.
+//! the minimum over the voxels on one side is its predecessor's or one more (or the voxel's own
+//! value), and which of the two is decided by the latest position of each value (see
+//! [`transform_line`]); the two sides' sweeps are then combined.
 
 use rayon::prelude::*;
 
 /// The largest value the transform works with; also "infinitely far".
 pub const INF: u8 = 255;
 
-/// `out[i] = min_j max(|i − j|, f[j])` along one line; `queue` is scratch of at least `f.len()`.
-///
-/// With `g = out[i − 1]`, the answer for `i` is the first of `g − 1, g, g + 1` whose window
-/// `[i − r, i + r]` holds a value ≤ r. The window of radius `g − 1` (the core) only moves forward
-/// from one `i` to the next, so a monotone queue (a sliding-window minimum) serves it; the two larger
-/// candidates add single elements at its ends.
-pub fn transform_line(f: &[u8], out: &mut [u8], queue: &mut [u32]) {
+/// `out[i] = min_j max(|i − j|, f[j])` along one line (255 at most), in two sweeps of O(1) per
+/// voxel.
+pub fn transform_line(f: &[u8], out: &mut [u8]) {
     let n = f.len();
     if n == 0 {
         return;
@@ -52,46 +49,29 @@ pub fn transform_line(f: &[u8], out: &mut [u8], queue: &mut [u32]) {
         }
         return;
     }
-    // i = 0: grow the window until it holds a small enough value.
-    let mut g = 0usize;
-    let mut m = f[0];
-    while m as usize > g && g < INF as usize {
-        g += 1;
-        if g < n {
-            m = m.min(f[g]);
-        }
-    }
-    out[0] = g as u8;
-    // The monotone queue of the core window: indices whose values increase from head to tail.
-    let (mut head, mut tail, mut next) = (0usize, 0usize, 0usize);
+    // Two sweeps: forward F(i) = min_{j ≤ i} max(i − j, f_j), backward the same from the right, and
+    // the answer is their minimum. F(i) is f_i if that is smaller, else F(i − 1) = v or v + 1: every
+    // term grows by at most 1 from i − 1 to i, and the minimum stays v exactly when some j < i with
+    // f_j = v lies within v of i (its term is still on its flat part) — which the latest index of
+    // each value decides.
+    let mut last = [i64::MIN / 2; 256];
+    let mut v = f[0];
+    last[v as usize] = 0;
+    out[0] = v;
     for i in 1..n {
-        let core = if g >= 1 {
-            let (lo, hi) = ((i + 1).saturating_sub(g), (i + g - 1).min(n - 1));
-            while next <= hi {
-                let v = f[next];
-                while tail > head && f[queue[tail - 1] as usize] >= v {
-                    tail -= 1;
-                }
-                queue[tail] = next as u32;
-                tail += 1;
-                next += 1;
-            }
-            while head < tail && (queue[head] as usize) < lo {
-                head += 1;
-            }
-            if head < tail { f[queue[head] as usize] } else { INF }
-        } else {
-            INF
-        };
-        g = if g >= 1 && (core as usize) < g {
-            g - 1
-        } else {
-            let left = if i >= g { f[i - g] } else { INF };
-            let right = if i + g < n { f[i + g] } else { INF };
-            // 1-Lipschitz: if radius g fails, g + 1 holds.
-            if core.min(left).min(right) as usize <= g { g } else { (g + 1).min(INF as usize) }
-        };
-        out[i] = g as u8;
+        let stay = last[v as usize] + v as i64 >= i as i64;
+        v = if stay { v } else { v.saturating_add(1) }.min(f[i]);
+        last[f[i] as usize] = i as i64;
+        out[i] = v;
+    }
+    let mut last = [i64::MAX / 2; 256];
+    let mut v = f[n - 1];
+    last[v as usize] = (n - 1) as i64;
+    for i in (0..n - 1).rev() {
+        let stay = last[v as usize] - v as i64 <= i as i64;
+        v = if stay { v } else { v.saturating_add(1) }.min(f[i]);
+        last[f[i] as usize] = i as i64;
+        out[i] = out[i].min(v);
     }
 }
 
@@ -102,15 +82,15 @@ struct Disjoint(*mut u8);
 unsafe impl Send for Disjoint {}
 unsafe impl Sync for Disjoint {}
 
-/// Transforms every column of a row-major `block` of rows `width` long, in place; `f`, `g` and `q` are
+/// Transforms every column of a row-major `block` of rows `width` long, in place; `f` and `g` are
 /// scratch of at least the column height.
-fn transform_columns(block: &mut [u8], width: usize, f: &mut [u8], g: &mut [u8], q: &mut [u32]) {
+fn transform_columns(block: &mut [u8], width: usize, f: &mut [u8], g: &mut [u8]) {
     let height = block.len() / width;
     for x in 0..width {
         for r in 0..height {
             f[r] = block[x + r * width];
         }
-        transform_line(&f[..height], &mut g[..height], q);
+        transform_line(&f[..height], &mut g[..height]);
         for r in 0..height {
             block[x + r * width] = g[r];
         }
@@ -153,21 +133,21 @@ pub fn transform_3d(field: &mut [u8], dims: [usize; 3]) {
     let [nx, ny, nz] = dims;
     assert_eq!(field.len(), nx * ny * nz, "field length must match dims");
     let longest = nx.max(ny).max(nz);
-    let scratch = || (vec![0u8; longest], vec![0u8; longest], vec![0u32; longest]);
+    let scratch = || (vec![0u8; longest], vec![0u8; longest]);
     // Pass x: contiguous rows, a z-slab per task.
-    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, _, q), slab| {
+    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, _), slab| {
         for row in slab.chunks_mut(nx) {
             f[..nx].copy_from_slice(row);
-            transform_line(&f[..nx], row, q);
+            transform_line(&f[..nx], row);
         }
     });
     // Pass y: within each z-slab, columns of stride nx.
-    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, g, q), slab| transform_columns(slab, nx, f, g, q));
+    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, g), slab| transform_columns(slab, nx, f, g));
     // Pass z: one task per y, gathering the (x, z) plane into a block so the columns are local.
     let ptr = Disjoint(field.as_mut_ptr());
     let plane = nx * ny;
-    let block = || (vec![0u8; nx * nz], vec![0u8; nz], vec![0u8; nz], vec![0u32; nz]);
-    (0..ny).into_par_iter().for_each_init(block, |(b, f, g, q), y| {
+    let block = || (vec![0u8; nx * nz], vec![0u8; nz], vec![0u8; nz]);
+    (0..ny).into_par_iter().for_each_init(block, |(b, f, g), y| {
         let p = ptr;
         for z in 0..nz {
             // SAFETY: the row y of slab z lies inside the field (length asserted above); task y is
@@ -175,7 +155,7 @@ pub fn transform_3d(field: &mut [u8], dims: [usize; 3]) {
             let row = unsafe { std::slice::from_raw_parts(p.0.add(y * nx + z * plane), nx) };
             b[z * nx..(z + 1) * nx].copy_from_slice(row);
         }
-        transform_columns(b, nx, f, g, q);
+        transform_columns(b, nx, f, g);
         for z in 0..nz {
             // SAFETY: as above.
             let row = unsafe { std::slice::from_raw_parts_mut(p.0.add(y * nx + z * plane), nx) };
@@ -228,10 +208,26 @@ mod tests {
         fn long_lines_match_the_definition(f in proptest::collection::vec(0u8..=255, 1..200), small in any::<bool>()) {
             let f: Vec<u8> = f.iter().map(|&v| if small { v % 40 } else { v }).collect();
             let mut g = vec![0; f.len()];
-            transform_line(&f, &mut g, &mut vec![0; f.len()]);
+            transform_line(&f, &mut g);
             for i in 0..f.len() {
                 let want = (0..f.len()).map(|j| (i.abs_diff(j)).max(f[j] as usize)).min().unwrap().min(255);
                 prop_assert_eq!(g[i] as usize, want, "at {}", i);
+            }
+        }
+    }
+
+    /// Lines longer than the largest value (255): distances saturate there.
+    #[test]
+    fn lines_longer_than_the_value_range() {
+        for (n, at) in [(700usize, 3usize), (700, 650), (300, 150)] {
+            let mut f = vec![INF; n];
+            f[at] = 0;
+            f[n / 2] = f[n / 2].min(40);
+            let mut g = vec![0; n];
+            transform_line(&f, &mut g);
+            for i in 0..n {
+                let want = (0..n).map(|j| i.abs_diff(j).max(f[j] as usize)).min().unwrap().min(255);
+                assert_eq!(g[i] as usize, want, "n {n}, at {i}");
             }
         }
     }
@@ -251,7 +247,7 @@ mod tests {
         let mut f = vec![INF; 9];
         f[3] = 0;
         let mut g = vec![0; 9];
-        transform_line(&f, &mut g, &mut [0; 9]);
+        transform_line(&f, &mut g);
         assert_eq!(g, vec![3, 2, 1, 0, 1, 2, 3, 4, 5]);
     }
 }
