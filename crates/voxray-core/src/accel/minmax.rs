@@ -19,8 +19,8 @@ use rayon::prelude::*;
 pub const INF: u8 = 255;
 
 /// `out[i] = min_j max(|i − j|, f[j])` along one line (255 at most), in two sweeps of O(1) per
-/// voxel.
-pub fn transform_line(f: &[u8], out: &mut [u8]) {
+/// voxel; `back` is scratch of at least `f.len()`.
+pub fn transform_line(f: &[u8], out: &mut [u8], back: &mut [u8]) {
     let n = f.len();
     if n == 0 {
         return;
@@ -54,24 +54,27 @@ pub fn transform_line(f: &[u8], out: &mut [u8]) {
     // term grows by at most 1 from i − 1 to i, and the minimum stays v exactly when some j < i with
     // f_j = v lies within v of i (its term is still on its flat part) — which the latest index of
     // each value decides.
-    let mut last = [i64::MIN / 2; 256];
-    let mut v = f[0];
-    last[v as usize] = 0;
-    out[0] = v;
+    // The two sweeps run interleaved (independent chains), the backward one into `back`.
+    let back = &mut back[..n];
+    let (mut ahead, mut behind) = ([i64::MIN / 2; 256], [i64::MAX / 2; 256]);
+    let (mut vf, mut vb) = (f[0], f[n - 1]);
+    ahead[vf as usize] = 0;
+    behind[vb as usize] = (n - 1) as i64;
+    out[0] = vf;
+    back[n - 1] = vb;
     for i in 1..n {
-        let stay = last[v as usize] + v as i64 >= i as i64;
-        v = if stay { v } else { v.saturating_add(1) }.min(f[i]);
-        last[f[i] as usize] = i as i64;
-        out[i] = v;
+        let stay = ahead[vf as usize] + vf as i64 >= i as i64;
+        vf = if stay { vf } else { vf.saturating_add(1) }.min(f[i]);
+        ahead[f[i] as usize] = i as i64;
+        out[i] = vf;
+        let r = n - 1 - i;
+        let stay = behind[vb as usize] - vb as i64 <= r as i64;
+        vb = if stay { vb } else { vb.saturating_add(1) }.min(f[r]);
+        behind[f[r] as usize] = r as i64;
+        back[r] = vb;
     }
-    let mut last = [i64::MAX / 2; 256];
-    let mut v = f[n - 1];
-    last[v as usize] = (n - 1) as i64;
-    for i in (0..n - 1).rev() {
-        let stay = last[v as usize] - v as i64 <= i as i64;
-        v = if stay { v } else { v.saturating_add(1) }.min(f[i]);
-        last[f[i] as usize] = i as i64;
-        out[i] = out[i].min(v);
+    for (o, &b) in out.iter_mut().zip(back.iter()) {
+        *o = (*o).min(b);
     }
 }
 
@@ -82,15 +85,15 @@ struct Disjoint(*mut u8);
 unsafe impl Send for Disjoint {}
 unsafe impl Sync for Disjoint {}
 
-/// Transforms every column of a row-major `block` of rows `width` long, in place; `f` and `g` are
-/// scratch of at least the column height.
-fn transform_columns(block: &mut [u8], width: usize, f: &mut [u8], g: &mut [u8]) {
+/// Transforms every column of a row-major `block` of rows `width` long, in place; `f`, `g` and `h`
+/// are scratch of at least the column height.
+fn transform_columns(block: &mut [u8], width: usize, f: &mut [u8], g: &mut [u8], h: &mut [u8]) {
     let height = block.len() / width;
     for x in 0..width {
         for r in 0..height {
             f[r] = block[x + r * width];
         }
-        transform_line(&f[..height], &mut g[..height]);
+        transform_line(&f[..height], &mut g[..height], h);
         for r in 0..height {
             block[x + r * width] = g[r];
         }
@@ -133,21 +136,21 @@ pub fn transform_3d(field: &mut [u8], dims: [usize; 3]) {
     let [nx, ny, nz] = dims;
     assert_eq!(field.len(), nx * ny * nz, "field length must match dims");
     let longest = nx.max(ny).max(nz);
-    let scratch = || (vec![0u8; longest], vec![0u8; longest]);
+    let scratch = || (vec![0u8; longest], vec![0u8; longest], vec![0u8; longest]);
     // Pass x: contiguous rows, a z-slab per task.
-    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, _), slab| {
+    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, h, _), slab| {
         for row in slab.chunks_mut(nx) {
             f[..nx].copy_from_slice(row);
-            transform_line(&f[..nx], row);
+            transform_line(&f[..nx], row, h);
         }
     });
     // Pass y: within each z-slab, columns of stride nx.
-    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, g), slab| transform_columns(slab, nx, f, g));
+    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, g, h), slab| transform_columns(slab, nx, f, g, h));
     // Pass z: one task per y, gathering the (x, z) plane into a block so the columns are local.
     let ptr = Disjoint(field.as_mut_ptr());
     let plane = nx * ny;
-    let block = || (vec![0u8; nx * nz], vec![0u8; nz], vec![0u8; nz]);
-    (0..ny).into_par_iter().for_each_init(block, |(b, f, g), y| {
+    let block = || (vec![0u8; nx * nz], vec![0u8; nz], vec![0u8; nz], vec![0u8; nz]);
+    (0..ny).into_par_iter().for_each_init(block, |(b, f, g, h), y| {
         let p = ptr;
         for z in 0..nz {
             // SAFETY: the row y of slab z lies inside the field (length asserted above); task y is
@@ -155,7 +158,7 @@ pub fn transform_3d(field: &mut [u8], dims: [usize; 3]) {
             let row = unsafe { std::slice::from_raw_parts(p.0.add(y * nx + z * plane), nx) };
             b[z * nx..(z + 1) * nx].copy_from_slice(row);
         }
-        transform_columns(b, nx, f, g);
+        transform_columns(b, nx, f, g, h);
         for z in 0..nz {
             // SAFETY: as above.
             let row = unsafe { std::slice::from_raw_parts_mut(p.0.add(y * nx + z * plane), nx) };
@@ -208,7 +211,7 @@ mod tests {
         fn long_lines_match_the_definition(f in proptest::collection::vec(0u8..=255, 1..200), small in any::<bool>()) {
             let f: Vec<u8> = f.iter().map(|&v| if small { v % 40 } else { v }).collect();
             let mut g = vec![0; f.len()];
-            transform_line(&f, &mut g);
+            transform_line(&f, &mut g, &mut vec![0; f.len()]);
             for i in 0..f.len() {
                 let want = (0..f.len()).map(|j| (i.abs_diff(j)).max(f[j] as usize)).min().unwrap().min(255);
                 prop_assert_eq!(g[i] as usize, want, "at {}", i);
@@ -224,7 +227,7 @@ mod tests {
             f[at] = 0;
             f[n / 2] = f[n / 2].min(40);
             let mut g = vec![0; n];
-            transform_line(&f, &mut g);
+            transform_line(&f, &mut g, &mut vec![0; f.len()]);
             for i in 0..n {
                 let want = (0..n).map(|j| i.abs_diff(j).max(f[j] as usize)).min().unwrap().min(255);
                 assert_eq!(g[i] as usize, want, "n {n}, at {i}");
@@ -247,7 +250,7 @@ mod tests {
         let mut f = vec![INF; 9];
         f[3] = 0;
         let mut g = vec![0; 9];
-        transform_line(&f, &mut g);
+        transform_line(&f, &mut g, &mut vec![0; f.len()]);
         assert_eq!(g, vec![3, 2, 1, 0, 1, 2, 3, 4, 5]);
     }
 }
