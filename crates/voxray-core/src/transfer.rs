@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::volume::Volume;
+use crate::volume::{Volume, par_map};
 
 /// Opacity as a function of the physical value.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -418,18 +418,6 @@ pub fn classify(volume: &Volume, tf: &TransferFunction) -> OpacityVolume {
         ResolvedColor::Points(_) => VoxelColor::PerVoxel(colors),
     };
     OpacityVolume { dims: volume.dims(), opacity, color }
-}
-
-/// `f(0), f(1), …, f(n − 1)`, computed in parallel chunks.
-fn par_map<T: Send + Copy + Default>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
-    const CHUNK: usize = 1 << 16;
-    let mut out = vec![T::default(); n];
-    out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, chunk)| {
-        for (j, o) in chunk.iter_mut().enumerate() {
-            *o = f(c * CHUNK + j);
-        }
-    });
-    out
 }
 
 /// Quantises one opacity the way [`classify`] does (for tests and procedural volumes).

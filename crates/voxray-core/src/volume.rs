@@ -17,6 +17,17 @@ use thiserror::Error;
 /// Voxels per parallel task of the whole-volume scans.
 const CHUNK: usize = 1 << 16;
 
+/// `f(0), f(1), …, f(n − 1)`, computed in parallel chunks.
+pub(crate) fn par_map<T: Send + Copy + Default>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    let mut out = vec![T::default(); n];
+    out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, chunk)| {
+        for (j, o) in chunk.iter_mut().enumerate() {
+            *o = f(c * CHUNK + j);
+        }
+    });
+    out
+}
+
 /// The storage type of one voxel, as found in the file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -189,15 +200,7 @@ impl Scalars {
     /// truncated, as [`Scalars::get_f64`] gives it. Every voxel's slot must lie in `lut`.
     #[allow(clippy::unnecessary_cast)] // the macro casts every type, f64 included
     pub fn lookup<T: Copy + Default + Send + Sync>(&self, base: i64, lut: &[T]) -> Vec<T> {
-        with_scalars!(self, v => {
-            let mut out = vec![T::default(); v.len()];
-            out.par_chunks_mut(CHUNK).zip(v.par_chunks(CHUNK)).for_each(|(o, s)| {
-                for (o, &x) in o.iter_mut().zip(s) {
-                    *o = lut[((x as f64) as i64 - base) as usize];
-                }
-            });
-            out
-        })
+        with_scalars!(self, v => par_map(v.len(), |i| lut[((v[i] as f64) as i64 - base) as usize]))
     }
 }
 

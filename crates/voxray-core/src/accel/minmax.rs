@@ -85,15 +85,15 @@ struct Disjoint(*mut u8);
 unsafe impl Send for Disjoint {}
 unsafe impl Sync for Disjoint {}
 
-/// Transforms every column of a row-major `block` of rows `width` long, in place; `f`, `g` and `h`
-/// are scratch of at least the column height.
-fn transform_columns(block: &mut [u8], width: usize, f: &mut [u8], g: &mut [u8], h: &mut [u8]) {
+/// Transforms every column of a row-major `block` of rows `width` long, in place; `f`, `g` and
+/// `back` are scratch of at least the column height.
+fn transform_columns(block: &mut [u8], width: usize, f: &mut [u8], g: &mut [u8], back: &mut [u8]) {
     let height = block.len() / width;
     for x in 0..width {
         for r in 0..height {
             f[r] = block[x + r * width];
         }
-        transform_line(&f[..height], &mut g[..height], h);
+        transform_line(&f[..height], &mut g[..height], back);
         for r in 0..height {
             block[x + r * width] = g[r];
         }
@@ -138,19 +138,19 @@ pub fn transform_3d(field: &mut [u8], dims: [usize; 3]) {
     let longest = nx.max(ny).max(nz);
     let scratch = || (vec![0u8; longest], vec![0u8; longest], vec![0u8; longest]);
     // Pass x: contiguous rows, a z-slab per task.
-    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, h, _), slab| {
+    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, back, _), slab| {
         for row in slab.chunks_mut(nx) {
             f[..nx].copy_from_slice(row);
-            transform_line(&f[..nx], row, h);
+            transform_line(&f[..nx], row, back);
         }
     });
     // Pass y: within each z-slab, columns of stride nx.
-    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, g, h), slab| transform_columns(slab, nx, f, g, h));
+    field.par_chunks_mut(nx * ny).for_each_init(scratch, |(f, g, back), slab| transform_columns(slab, nx, f, g, back));
     // Pass z: one task per y, gathering the (x, z) plane into a block so the columns are local.
     let ptr = Disjoint(field.as_mut_ptr());
     let plane = nx * ny;
     let block = || (vec![0u8; nx * nz], vec![0u8; nz], vec![0u8; nz], vec![0u8; nz]);
-    (0..ny).into_par_iter().for_each_init(block, |(b, f, g, h), y| {
+    (0..ny).into_par_iter().for_each_init(block, |(b, f, g, back), y| {
         let p = ptr;
         for z in 0..nz {
             // SAFETY: the row y of slab z lies inside the field (length asserted above); task y is
@@ -158,7 +158,7 @@ pub fn transform_3d(field: &mut [u8], dims: [usize; 3]) {
             let row = unsafe { std::slice::from_raw_parts(p.0.add(y * nx + z * plane), nx) };
             b[z * nx..(z + 1) * nx].copy_from_slice(row);
         }
-        transform_columns(b, nx, f, g, h);
+        transform_columns(b, nx, f, g, back);
         for z in 0..nz {
             // SAFETY: as above.
             let row = unsafe { std::slice::from_raw_parts_mut(p.0.add(y * nx + z * plane), nx) };

@@ -183,16 +183,15 @@ impl Coding {
             transform_3d(&mut inside, dims);
             inside
         };
-        let start = matches!(encoder, Encoder::None | Encoder::Brute | Encoder::Dir26).then(inside);
+        let start = if encoder == Encoder::Taylor { Vec::new() } else { inside() };
         let distance_ms = t.elapsed().as_secs_f64() * 1e3;
 
         let t = Instant::now();
-        let coherence = match (encoder, start) {
-            (Encoder::Taylor, _) => edc::taylor::encode(opacity, bound),
-            (Encoder::Brute, Some(start)) => edc::brute::encode(opacity, &start, bound, edc::brute::Directions::All),
-            (Encoder::Dir26, Some(start)) => edc::brute::encode(opacity, &start, bound, edc::brute::Directions::Axes26),
-            (Encoder::None, Some(inside)) => inside,
-            _ => vec![0u8; op.len()],
+        let coherence = match encoder {
+            Encoder::Taylor => edc::taylor::encode(opacity, bound),
+            Encoder::Brute => edc::brute::encode(opacity, &start, bound, edc::brute::Directions::All),
+            Encoder::Dir26 => edc::brute::encode(opacity, &start, bound, edc::brute::Directions::Axes26),
+            Encoder::None => start,
         };
         // Every encoder's distances are capped at the volume's longest edge (no ray segment inside it
         // is longer), so that they compare alike.

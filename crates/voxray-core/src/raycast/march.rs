@@ -589,15 +589,20 @@ impl<'a> Kernel<'a> {
     /// (terminated early or past its last sample).
     fn composite_batch(&self, walk: &mut RayWalk, events: &Events, out: &Evaluated, stats: &mut Stats) -> bool {
         let carried = walk.carried;
-        let take = |slot: Slot, stats: &mut Stats| match slot {
-            Slot::Fresh(i) => {
-                let s = Sample::get(out, i);
+        // A lane met for the first time is a sample taken.
+        let count = |slot: Slot, alpha: f32, stats: &mut Stats| {
+            if let Slot::Fresh(_) = slot {
                 stats.samples += 1;
-                stats.shaded += (s.alpha > 0.0) as u64;
-                s
+                stats.shaded += (alpha > 0.0) as u64;
             }
-            Slot::Reused(i) => Sample::get(out, i),
-            Slot::Carried => carried.map(|(_, s)| s).unwrap_or_default(),
+        };
+        let take = |slot: Slot, stats: &mut Stats| {
+            let s = match slot {
+                Slot::Fresh(i) | Slot::Reused(i) => Sample::get(out, i),
+                Slot::Carried => carried.map(|(_, s)| s).unwrap_or_default(),
+            };
+            count(slot, s.alpha, stats);
+            s
         };
         for &event in &events.list[..events.n] {
             let done = match event {
@@ -607,10 +612,7 @@ impl<'a> Kernel<'a> {
                         // The lanes weighed the batch's samples: opacity corrected, colour shaded.
                         Slot::Fresh(i) | Slot::Reused(i) if self.weigh.is_some() => {
                             let alpha = out.alpha[i];
-                            if let Slot::Fresh(_) = slot {
-                                stats.samples += 1;
-                                stats.shaded += (alpha > 0.0) as u64;
-                            }
+                            count(slot, alpha, stats);
                             alpha > 0.0 && {
                                 let shaded = Vec3A::new(out.shaded[0][i], out.shaded[1][i], out.shaded[2][i]);
                                 walk.acc.add_shaded(out.weight[i], shaded);
