@@ -10,7 +10,7 @@
 
 use glam::{Vec3, Vec3A};
 
-use super::lanes::{self, Batch, Evaluated, LANES, LaneContext, LeapContext, LeapLanes, Simd, WALKERS};
+use super::lanes::{self, Batch, Evaluated, LANES, LaneContext, LeapContext, LeapLanes, RayLine, Simd, WALKERS};
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
 use crate::accel::intervals::{Interval, Method, Walker};
@@ -92,16 +92,19 @@ impl Sample {
 /// (the far end of the previous segment), or the sample carried over from the previous batch.
 #[derive(Clone, Copy, Debug)]
 enum Slot {
-    Fresh(usize),
-    Reused(usize),
+    Fresh(u8),
+    Reused(u8),
     Carried,
 }
 
 /// One compositing step of a batch, in ray order.
 #[derive(Clone, Copy, Debug)]
 enum Event {
+    /// One dense sample.
     Dense(Slot),
-    Segment { s0: Slot, s1: usize, n: i64 },
+    /// Dense samples in the consecutive fresh lanes `from .. to`.
+    Run { from: u8, to: u8 },
+    Segment { s0: Slot, s1: u8, n: i64 },
 }
 
 /// Rays walked side by side by [`Kernel::cast_group`]: one per walker lane.
@@ -110,11 +113,7 @@ pub(crate) const GROUP: usize = WALKERS;
 /// One ray in flight: its geometry, walk position, accumulated colour and the batch it planned.
 struct RayWalk<'a> {
     walker: Option<Walker<'a>>,
-    o_idx: Vec3,
-    d_idx: Vec3,
-    o_scene: Vec3,
-    d_scene: Vec3,
-    step: f32,
+    line: RayLine,
     /// Next sample index to walk from, and the last one inside the volume.
     k: i64,
     k1: i64,
@@ -153,12 +152,12 @@ impl RayWalk<'_> {
     /// Sample `k`'s position in index space and in the scene.
     #[inline]
     fn at(&self, k: i64) -> (Vec3, Vec3) {
-        let t = k as f32 * self.step;
-        (self.o_idx + self.d_idx * t, self.o_scene + self.d_scene * t)
+        self.line.at(k)
     }
 
     fn start_batch(&mut self, batch: &mut Batch, events: &mut Events) {
         batch.n = 0;
+        batch.line = self.line;
         events.n = 0;
         self.last_end = self.carried.as_ref().map(|&(bk, _)| (bk, Slot::Carried));
     }
@@ -171,19 +170,18 @@ impl RayWalk<'_> {
         if k > self.k1 || batch.n + 2 > LANES {
             return false;
         }
-        let (p, pos) = self.at(k);
         let interval = match &self.walker {
             _ if k < self.run_end => Interval::Dense { end: self.run_end },
             Some(w) => {
                 stats.fetches += 1;
-                w.interval(code.unwrap_or_else(|| w.code_at(p)), k, self.k1)
+                w.interval(code.unwrap_or_else(|| w.code_at(self.at(k).0)), k, self.k1)
             }
             None => Interval::Dense { end: self.k1 + 1 },
         };
         let start = |batch: &mut Batch, last_end: Option<(i64, Slot)>| match last_end {
             Some((bk, Slot::Fresh(i) | Slot::Reused(i))) if bk == k => Slot::Reused(i),
             Some((bk, Slot::Carried)) if bk == k => Slot::Carried,
-            _ => Slot::Fresh(batch.push(p, pos)),
+            _ => Slot::Fresh(batch.push(k) as u8),
         };
         match interval {
             Interval::Empty { end } => {
@@ -191,12 +189,23 @@ impl RayWalk<'_> {
                 self.k = end;
             }
             Interval::Dense { end } => {
-                events.push(Event::Dense(start(batch, self.last_end)));
+                let first = start(batch, self.last_end);
                 // The rest of the run, as far as the batch holds (the walk refetches after).
                 let stop = end.min(k + 1 + (LANES - batch.n) as i64);
+                let from = batch.n as u8;
                 for j in k + 1..stop {
-                    let (p, pos) = self.at(j);
-                    events.push(Event::Dense(Slot::Fresh(batch.push(p, pos))));
+                    batch.push(j);
+                }
+                let to = batch.n as u8;
+                match first {
+                    // A fresh first sample is the lane before the rest: one run.
+                    Slot::Fresh(i) => events.push(Event::Run { from: i, to }),
+                    _ => {
+                        events.push(Event::Dense(first));
+                        if to > from {
+                            events.push(Event::Run { from, to });
+                        }
+                    }
                 }
                 self.last_end = None;
                 self.run_end = end;
@@ -204,8 +213,7 @@ impl RayWalk<'_> {
             }
             Interval::Coherent { end } => {
                 let s0 = start(batch, self.last_end);
-                let (p1, pos1) = self.at(end);
-                let s1 = batch.push(p1, pos1);
+                let s1 = batch.push(end) as u8;
                 events.push(Event::Segment { s0, s1, n: end - k });
                 self.last_end = Some((end, Slot::Fresh(s1)));
                 self.k = end;
@@ -525,10 +533,7 @@ impl<'a> Kernel<'a> {
     /// kernel has them (per-voxel colours scalar); all scalar otherwise.
     fn evaluate(&self, scratch: &mut Scratch, view: Vec3) {
         let (batch, out) = (&scratch.batch, &mut scratch.out);
-        let at = |i: usize| {
-            let v = |a: &[[f32; LANES]; 3]| Vec3::new(a[0][i], a[1][i], a[2][i]);
-            (v(&batch.p), v(&batch.pos))
-        };
+        let at = |i: usize| batch.at(i);
         if let Some(ctx) = &self.lanes
             && lanes::evaluate(self.simd, ctx, view.to_array(), batch, out)
         {
@@ -571,11 +576,13 @@ impl<'a> Kernel<'a> {
         };
         Some(RayWalk {
             walker,
-            o_idx: origin.as_vec3(),
-            d_idx,
-            o_scene: ray.origin.as_vec3(),
-            d_scene: ray.dir.as_vec3(),
-            step,
+            line: RayLine {
+                o: origin.as_vec3(),
+                d: d_idx,
+                o_scene: ray.origin.as_vec3(),
+                d_scene: ray.dir.as_vec3(),
+                step,
+            },
             k: k0,
             k1,
             acc: Accumulator::EMPTY,
@@ -598,7 +605,7 @@ impl<'a> Kernel<'a> {
         };
         let take = |slot: Slot, stats: &mut Stats| {
             let s = match slot {
-                Slot::Fresh(i) | Slot::Reused(i) => Sample::get(out, i),
+                Slot::Fresh(i) | Slot::Reused(i) => Sample::get(out, i as usize),
                 Slot::Carried => carried.map(|(_, s)| s).unwrap_or_default(),
             };
             count(slot, s.alpha, stats);
@@ -611,6 +618,7 @@ impl<'a> Kernel<'a> {
                     match slot {
                         // The lanes weighed the batch's samples: opacity corrected, colour shaded.
                         Slot::Fresh(i) | Slot::Reused(i) if self.weigh.is_some() => {
+                            let i = i as usize;
                             let alpha = out.alpha[i];
                             count(slot, alpha, stats);
                             alpha > 0.0 && {
@@ -625,6 +633,7 @@ impl<'a> Kernel<'a> {
                         }
                     }
                 }
+                Event::Run { from, to } => self.composite_run(&mut walk.acc, out, from as usize..to as usize, stats),
                 Event::Segment { s0, s1, n } => {
                     let (a, b) = (take(s0, stats), take(Slot::Fresh(s1), stats));
                     stats.segments += 1;
@@ -638,11 +647,45 @@ impl<'a> Kernel<'a> {
             }
         }
         walk.carried = match walk.last_end {
-            Some((bk, Slot::Fresh(i) | Slot::Reused(i))) => Some((bk, Sample::get(out, i))),
+            Some((bk, Slot::Fresh(i) | Slot::Reused(i))) => Some((bk, Sample::get(out, i as usize))),
             Some((_, Slot::Carried)) => walk.carried,
             None => None,
         };
         walk.k > walk.k1
+    }
+
+    /// Composites the fresh dense samples in `lanes` of `out`, in order; returns whether the ray
+    /// is terminated (the samples after the one that terminated it are not taken).
+    #[inline(always)]
+    fn composite_run(&self, acc: &mut Accumulator, out: &Evaluated, lanes: std::ops::Range<usize>, stats: &mut Stats) -> bool {
+        let (mut lit, mut taken) = (0, lanes.len());
+        let mut done = false;
+        for i in lanes.clone() {
+            let alpha = out.alpha[i];
+            if alpha > 0.0 {
+                lit += 1;
+                done = match self.weigh {
+                    // The lanes weighed the batch's samples: opacity corrected, colour shaded.
+                    Some(_) => {
+                        let shaded = Vec3A::new(out.shaded[0][i], out.shaded[1][i], out.shaded[2][i]);
+                        acc.add_shaded(out.weight[i], shaded);
+                        self.terminated(acc)
+                    }
+                    None => {
+                        let s = Sample::get(out, i);
+                        self.composite(acc, s.alpha, &s.shading, s.color)
+                    }
+                };
+                if done {
+                    taken = i + 1 - lanes.start;
+                    break;
+                }
+            }
+        }
+        stats.samples += taken as u64;
+        stats.composited += taken as u64;
+        stats.shaded += lit;
+        done
     }
 
     /// The pixel of a ray that misses the volume.
@@ -660,7 +703,7 @@ impl<'a> Kernel<'a> {
     #[inline]
     fn sample_counted(&self, walk: &RayWalk, k: i64, stats: &mut Stats) -> Sample {
         let (p, pos) = walk.at(k);
-        let s = self.sample(p, pos, -walk.d_scene);
+        let s = self.sample(p, pos, -walk.line.d_scene);
         stats.samples += 1;
         stats.evaluated += 1;
         stats.shaded += (s.alpha > 0.0) as u64;
@@ -756,8 +799,8 @@ impl<'a> Kernel<'a> {
                             leap.per_voxel[g] = per_voxel as i32;
                             leap.margin[g] = margin as i32;
                             for a in 0..3 {
-                                leap.o[a][g] = w.o_idx[a];
-                                leap.d[a][g] = w.d_idx[a];
+                                leap.o[a][g] = w.line.o[a];
+                                leap.d[a][g] = w.line.d[a];
                             }
                             vector |= 1u64 << g;
                         }
@@ -835,7 +878,7 @@ impl<'a> Kernel<'a> {
                 let Some(w) = &mut walks[g] else { continue };
                 let finished = scratch[g].events.n == 0 || {
                     stats.evaluated += scratch[g].batch.n as u64;
-                    self.evaluate(&mut scratch[g], -w.d_scene);
+                    self.evaluate(&mut scratch[g], -w.line.d_scene);
                     self.composite_batch(w, &scratch[g].events, &scratch[g].out, stats)
                 };
                 if finished {
@@ -863,11 +906,12 @@ impl<'a> Kernel<'a> {
         let mut sum = 0.0f32;
         if let Some(ctx) = &self.lanes {
             let mut k = k0;
+            scratch.batch.line = RayLine { o, d, o_scene: Vec3::ZERO, d_scene: Vec3::ZERO, step };
             while k <= k1 {
                 let batch = &mut scratch.batch;
                 batch.n = 0;
                 while k <= k1 && batch.n < LANES {
-                    batch.push(o + d * (k as f32 * step), Vec3::ZERO);
+                    batch.push(k);
                     k += 1;
                 }
                 if lanes::resample(self.simd, ctx, &scratch.batch, &mut scratch.out) {
@@ -877,11 +921,7 @@ impl<'a> Kernel<'a> {
                     continue;
                 }
                 for i in 0..scratch.batch.n {
-                    sum += self.resample_point(Vec3::new(
-                        scratch.batch.p[0][i],
-                        scratch.batch.p[1][i],
-                        scratch.batch.p[2][i],
-                    ));
+                    sum += self.resample_point(scratch.batch.at(i).0);
                 }
             }
             return ((k1 - k0 + 1) as u64, sum);
@@ -977,16 +1017,23 @@ mod tests {
             let k = Kernel::new(&scene);
             assert_eq!(k.simd(), simd);
             let view = Vec3::new(0.1, -0.7, 0.7).normalize();
+            let mut unit = || Vec3::new(rnd() as f32, rnd() as f32, rnd() as f32) / u32::MAX as f32;
             for _ in 0..200 {
                 let mut s = Scratch::default();
+                // A random line through and around the volume, its samples scattered along it.
+                s.batch.line = RayLine {
+                    o: unit() * 8.0 - 0.5,
+                    d: unit() - 0.5,
+                    o_scene: unit(),
+                    d_scene: unit() - 0.5,
+                    step: 0.5 + unit().x,
+                };
                 for _ in 0..LANES {
-                    let p = Vec3::new(rnd() as f32, rnd() as f32, rnd() as f32) / u32::MAX as f32 * 8.0 - 0.5;
-                    s.batch.push(p, p * 0.1);
+                    s.batch.push((unit().x * 24.0) as i64 - 12);
                 }
                 k.evaluate(&mut s, view);
                 for i in 0..LANES {
-                    let p = Vec3::new(s.batch.p[0][i], s.batch.p[1][i], s.batch.p[2][i]);
-                    let pos = Vec3::new(s.batch.pos[0][i], s.batch.pos[1][i], s.batch.pos[2][i]);
+                    let (p, pos) = s.batch.at(i);
                     let want = k.sample(p, pos, view);
                     let got = Sample::get(&s.out, i);
                     assert_eq!(got.alpha.to_bits(), want.alpha.to_bits(), "{} alpha at {p}", simd.name());

@@ -75,26 +75,63 @@ impl Simd {
     }
 }
 
-/// Positions of up to [`LANES`] samples, structure of arrays: index space and scene space.
+/// Where a ray's samples are: sample `k` at `o + d·(k·step)` in index space and at
+/// `o_scene + d_scene·(k·step)` in the scene, computed in `f32` in that order by every path.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct RayLine {
+    pub o: glam::Vec3,
+    pub d: glam::Vec3,
+    pub o_scene: glam::Vec3,
+    pub d_scene: glam::Vec3,
+    pub step: f32,
+}
+
+impl RayLine {
+    /// Sample `k`'s position in index space and in the scene.
+    #[inline(always)]
+    pub fn at(&self, k: i64) -> (glam::Vec3, glam::Vec3) {
+        let t = k as f32 * self.step;
+        (self.o + self.d * t, self.o_scene + self.d_scene * t)
+    }
+}
+
+/// Up to [`LANES`] samples of one ray, by index: the lanes compute their positions.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct Batch {
     pub n: usize,
-    pub p: [[f32; LANES]; 3],
-    pub pos: [[f32; LANES]; 3],
+    pub line: RayLine,
+    /// Each lane's sample index, as `f32` (the value `RayLine::at` multiplies by the step).
+    pub k: [f32; LANES],
 }
 
 impl Batch {
-    /// Appends a sample; returns its lane.
-    #[inline]
-    pub fn push(&mut self, p: glam::Vec3, pos: glam::Vec3) -> usize {
+    /// Appends sample `k`; returns its lane.
+    #[inline(always)]
+    pub fn push(&mut self, k: i64) -> usize {
         let i = self.n;
-        for a in 0..3 {
-            self.p[a][i] = p[a];
-            self.pos[a][i] = pos[a];
-        }
+        self.k[i] = k as f32;
         self.n += 1;
         i
     }
+
+    /// Lane `i`'s position in index space and in the scene, as the lanes compute it.
+    #[inline]
+    pub fn at(&self, i: usize) -> (glam::Vec3, glam::Vec3) {
+        let t = self.k[i] * self.line.step;
+        (self.line.o + self.line.d * t, self.line.o_scene + self.line.d_scene * t)
+    }
+}
+
+/// Lanes `at .. at + L::N` of `batch`: their positions along `o + d·t`, `t = k·step`.
+#[inline(always)]
+fn batch_positions<L: Lanes>(batch: &Batch, at: usize, o: glam::Vec3, d: glam::Vec3) -> [L::F; 3] {
+    let t = L::mul(L::load(&batch.k, at), L::splat(batch.line.step));
+    // Written out: a closure (`array::from_fn`) is not inlined into the `#[target_feature]` caller.
+    [
+        L::add(L::splat(o.x), L::mul(L::splat(d.x), t)),
+        L::add(L::splat(o.y), L::mul(L::splat(d.y), t)),
+        L::add(L::splat(o.z), L::mul(L::splat(d.z), t)),
+    ]
 }
 
 /// What the lanes computed: opacity, shading terms and material colour per lane (all zero where the
@@ -567,7 +604,7 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     let zero = L::splat(0.0);
     // Lanes holding a sample of the batch.
     let active = L::from_bits(((1u32 << batch.n.saturating_sub(at).min(L::N)) - 1) & ((1u32 << L::N) - 1));
-    let position = [L::load(&batch.p[0], at), L::load(&batch.p[1], at), L::load(&batch.p[2], at)];
+    let position = batch_positions::<L>(batch, at, batch.line.o, batch.line.d);
     // SAFETY: the caller's contract.
     let cell = unsafe { trilinear::<L>(ctx, position, active) };
     let Trilinear { i, f, base, corners: [c00, c10, c01, c11], raw } = cell;
@@ -707,10 +744,11 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
                 [L::splat(color.x), L::splat(color.y), L::splat(color.z)],
             ),
             KernelLight::Point { position, color, ref_dist2 } => {
+                let pos = batch_positions::<L>(batch, at, batch.line.o_scene, batch.line.d_scene);
                 let d = [
-                    L::sub(L::splat(position.x), L::load(&batch.pos[0], at)),
-                    L::sub(L::splat(position.y), L::load(&batch.pos[1], at)),
-                    L::sub(L::splat(position.z), L::load(&batch.pos[2], at)),
+                    L::sub(L::splat(position.x), pos[0]),
+                    L::sub(L::splat(position.y), pos[1]),
+                    L::sub(L::splat(position.z), pos[2]),
                 ];
                 let dist2 = L::max(dot::<L>(d, d), L::splat(1e-12));
                 let k = L::div(L::splat(1.0), L::sqrt(dist2));
