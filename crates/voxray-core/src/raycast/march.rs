@@ -223,24 +223,36 @@ impl RayWalk<'_> {
     }
 }
 
-/// Per-thread scratch of [`Kernel::cast_group`]: one [`Scratch`] per ray of a group, and the
-/// group's walker lanes. Made once per thread, not per tile.
+/// Per-thread scratch of [`Kernel::cast_group`]: what each ray of a group planned, the group's
+/// walker lanes, and one [`Evaluated`] (each batch is composited as soon as it is evaluated, so the
+/// rays share it and the group's scratch stays small for the cache). Made once per thread.
 pub(crate) struct GroupScratch {
-    rays: [Scratch; GROUP],
+    rays: [Planned; GROUP],
     leap: LeapLanes,
+    out: Evaluated,
 }
 
 impl Default for GroupScratch {
     fn default() -> Self {
-        GroupScratch { rays: std::array::from_fn(|_| Scratch::default()), leap: LeapLanes::default() }
+        GroupScratch {
+            rays: std::array::from_fn(|_| Planned::default()),
+            leap: LeapLanes::default(),
+            out: Evaluated::default(),
+        }
     }
 }
 
-/// Per-ray scratch of [`Kernel::cast_group`]: the batch of positions and what the lanes made of them.
+/// One ray's planned batch: its sample positions and compositing steps.
+#[derive(Default)]
+struct Planned {
+    batch: Batch,
+    events: Events,
+}
+
+/// Scratch of [`Kernel::resample_ray`]: a batch and what the lanes made of it.
 #[derive(Default)]
 pub(crate) struct Scratch {
     batch: Batch,
-    events: Events,
     out: Evaluated,
 }
 
@@ -529,10 +541,9 @@ impl<'a> Kernel<'a> {
         self.terminated(acc)
     }
 
-    /// Fills `scratch.out` with the samples at `scratch.batch`'s positions: in SIMD lanes where the
-    /// kernel has them (per-voxel colours scalar); all scalar otherwise.
-    fn evaluate(&self, scratch: &mut Scratch, view: Vec3) {
-        let (batch, out) = (&scratch.batch, &mut scratch.out);
+    /// Fills `out` with the samples at `batch`'s positions: in SIMD lanes where the kernel has them
+    /// (per-voxel colours scalar); all scalar otherwise.
+    fn evaluate(&self, batch: &Batch, out: &mut Evaluated, view: Vec3) {
         let at = |i: usize| batch.at(i);
         if let Some(ctx) = &self.lanes
             && lanes::evaluate(self.simd, ctx, view.to_array(), batch, out)
@@ -781,7 +792,7 @@ impl<'a> Kernel<'a> {
         pixels: &mut [[f32; 4]],
     ) {
         debug_assert!(rays.len() <= GROUP && pixels.len() == rays.len());
-        let GroupScratch { rays: scratch, leap } = group;
+        let GroupScratch { rays: scratch, leap, out } = group;
         let mut walks: [Option<RayWalk<'a>>; GROUP] = std::array::from_fn(|_| None);
         // The rays whose empty intervals SIMD lanes take (their lanes of `leap` are set here;
         // the others are never live, so what they hold does not matter).
@@ -878,8 +889,8 @@ impl<'a> Kernel<'a> {
                 let Some(w) = &mut walks[g] else { continue };
                 let finished = scratch[g].events.n == 0 || {
                     stats.evaluated += scratch[g].batch.n as u64;
-                    self.evaluate(&mut scratch[g], -w.line.d_scene);
-                    self.composite_batch(w, &scratch[g].events, &scratch[g].out, stats)
+                    self.evaluate(&scratch[g].batch, out, -w.line.d_scene);
+                    self.composite_batch(w, &scratch[g].events, out, stats)
                 };
                 if finished {
                     pixels[g] = self.pixel(&w.acc);
@@ -1031,7 +1042,7 @@ mod tests {
                 for _ in 0..LANES {
                     s.batch.push((unit().x * 24.0) as i64 - 12);
                 }
-                k.evaluate(&mut s, view);
+                k.evaluate(&s.batch, &mut s.out, view);
                 for i in 0..LANES {
                     let (p, pos) = s.batch.at(i);
                     let want = k.sample(p, pos, view);
