@@ -131,6 +131,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 "simd": raycast::Kernel::new(&scenes[0]).simd().name(),
                 "evaluated_per_ray": last.evaluated as f64 / rays.max(1) as f64,
                 "composited_per_ray": last.composited as f64 / rays.max(1) as f64,
+                "segments_per_ray": last.segments as f64 / rays.max(1) as f64,
                 "terminated_fraction": last.terminated as f64 / rays.max(1) as f64,
             });
             println!("{o}");
