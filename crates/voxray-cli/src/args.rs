@@ -308,6 +308,12 @@ pub struct RenderArgs {
     #[arg(long, value_name = "MODE")]
     pub segments: Option<String>,
 
+    /// Ordinary samples the accelerated walk takes, at least, where a code gives an ordinary step,
+    /// before it reads the codes again (1 = the dissertation's walk). Exact samples: `old` stays
+    /// identical to `reference` for any value, and `new` takes fewer coherent segments. [default: 8]
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub dense_run: Option<u32>,
+
     /// SIMD lanes for sampling: auto (the widest this CPU has), scalar, avx2 or avx512. Every path
     /// gives the same image bytes; a path the CPU lacks falls back to the next narrower one.
     /// [default: auto]

@@ -52,17 +52,19 @@ fn camera(s: &Scene, az: f64, el: f64, perspective: bool) -> Camera {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(40))]
 
-    /// Leaping skips only samples of opacity 0, at the positions the reference uses: bit-identical.
+    /// Leaping skips only samples of opacity 0, at the positions the reference uses: bit-identical,
+    /// for any minimum ordinary run (the extra samples a run takes are exact too).
     #[test]
     fn leaping_is_bit_exact_on_random_volumes(
         dims in (4usize..20, 4usize..20, 4usize..20),
         cells in proptest::collection::vec(prop_oneof![4 => Just(0u16), 1 => 1u16..=65535], 1..200),
         az in 0.0f64..360.0, el in -80.0f64..80.0, perspective in any::<bool>(), ert in prop_oneof![Just(1.0), 0.5f64..0.99],
+        dense_run in prop_oneof![Just(1u32), Just(8), 1u32..40],
     ) {
         let o = random_volume([dims.0, dims.1, dims.2], &cells);
         let coding = Coding::build(&o, Encoder::None, 0.015);
         let reference = scene(&o, &coding, settings(Method::Reference, ert));
-        let old = scene(&o, &coding, settings(Method::Old, ert));
+        let old = scene(&o, &coding, RenderSettings { dense_run, ..settings(Method::Old, ert) });
         let cam = camera(&reference, az, el, perspective);
         let (a, b) = (render(&reference, &cam, 24, 20), render(&old, &cam, 24, 20));
         prop_assert!(a.image == b.image, "leaping changed the image");
@@ -70,9 +72,9 @@ proptest! {
     }
 
     /// Method `old` runs dense samples through non-empty voxels by their distance to the nearest
-    /// empty one, with a fetch per run: it takes exactly the samples of a walk that fetches at every
-    /// sample in material (the same coding with every non-empty distance 0), so the same image
-    /// bytes and sample count, with no more fetches.
+    /// empty one, with a fetch per run: with the dissertation's walk (minimum run 1) it takes
+    /// exactly the samples of a walk that fetches at every sample in material (the same coding with
+    /// every non-empty distance 0), so the same image bytes and sample count, with no more fetches.
     #[test]
     fn dense_runs_take_the_samples_of_a_fetch_per_sample(
         dims in (4usize..20, 4usize..20, 4usize..20),
@@ -84,7 +86,8 @@ proptest! {
         let flat: Vec<u8> = runs.linear_codes().iter().map(|&c| if c & NON_EMPTY != 0 { NON_EMPTY } else { c }).collect();
         let stats = *runs.stats();
         let single = Coding::from_parts(o.dims(), flat, Encoder::None, 0.015, stats).unwrap();
-        let settings = RenderSettings { method: Method::Old, early_termination: 1.0, step, ..RenderSettings::default() };
+        let settings =
+            RenderSettings { method: Method::Old, early_termination: 1.0, step, dense_run: 1, ..RenderSettings::default() };
         let (a, b) = (scene(&o, &runs, settings), scene(&o, &single, settings));
         let cam = camera(&a, az, el, perspective);
         let (a, b) = (render(&a, &cam, 24, 20), render(&b, &cam, 24, 20));
@@ -110,17 +113,20 @@ proptest! {
         }
     }
 
-    /// The interval contract: contiguous, inside the ray's samples, no non-zero sample inside Empty.
+    /// The interval contract: contiguous, inside the ray's samples, no non-zero sample inside Empty;
+    /// method `new`'s ordinary runs no longer than the minimum run (one sample in the
+    /// dissertation's walk).
     #[test]
     fn intervals_keep_their_contract(
         dims in (3usize..16, 3usize..16, 3usize..16),
         cells in proptest::collection::vec(prop_oneof![3 => Just(0u16), 1 => 1u16..=65535], 1..100),
         az in 0.0f64..360.0, el in -80.0f64..80.0, px in 0usize..9, py in 0usize..9,
         method in prop_oneof![Just(Method::Old), Just(Method::New)],
+        dense_run in prop_oneof![Just(1u32), Just(8), 1u32..20],
     ) {
         let o = random_volume([dims.0, dims.1, dims.2], &cells);
         let coding = Coding::build(&o, Encoder::Taylor, 0.015);
-        let s = scene(&o, &coding, settings(method, 1.0));
+        let s = scene(&o, &coding, RenderSettings { dense_run, ..settings(method, 1.0) });
         let cam = camera(&s, az, el, true);
         let ray: Ray = cam.ray(px, py, 9, 9);
         let kernel = Kernel::new(&s);
@@ -144,7 +150,10 @@ proptest! {
                 }
                 Interval::Dense { end } => {
                     prop_assert!(end > *k && end <= k1 + 1, "dense run {}..{} must stay inside the volume (last {})", k, end, k1);
-                    prop_assert!(method == Method::Old || end == k + 1, "only method old takes dense runs");
+                    prop_assert!(
+                        method == Method::Old || end - k <= dense_run as i64,
+                        "method new's ordinary run {}..{} is longer than the minimum run {}", k, end, dense_run
+                    );
                     expect = end;
                 }
             }

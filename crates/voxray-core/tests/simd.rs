@@ -110,22 +110,23 @@ proptest! {
         step in prop_oneof![Just(0.5), 0.2f64..1.5],
         per_voxel in any::<bool>(), point_light in any::<bool>(), perspective in any::<bool>(),
         shininess in prop_oneof![Just(20.0f64), (0u32..64).prop_map(f64::from), 1.0f64..30.0],
-        az in 0.0f64..360.0, el in -80.0f64..80.0,
+        az in 0.0f64..360.0, el in -80.0f64..80.0, dense_run in prop_oneof![Just(1u32), Just(8), 1u32..24],
     ) {
         let case = random_case([dims.0, dims.1, dims.2], &cells, per_voxel, point_light, shininess);
-        let base = RenderSettings { method, early_termination: ert, step, ..RenderSettings::default() };
+        let base = RenderSettings { method, early_termination: ert, step, dense_run, ..RenderSettings::default() };
         case.check(base, az, el, perspective)?;
     }
 }
 
-/// A batch that fills up inside a dense run (method `old`: sparse faint voxels make runs of three
-/// samples, and one crosses a batch's end) continues the run in the next batch instead of
-/// fetching an interval afresh in its middle, which took an extra sample where the one-at-a-time
-/// loop sees an empty interval.
+/// A batch that fills up inside a dense run (method `old` with the dissertation's walk, a minimum
+/// run of 1: sparse faint voxels make runs of three samples, and one crosses a batch's end)
+/// continues the run in the next batch instead of fetching an interval afresh in its middle, which
+/// took an extra sample where the one-at-a-time loop sees an empty interval.
 #[test]
 fn a_batch_filled_inside_a_dense_run_continues_it() {
     let case = random_case([11, 13, 13], &[0, 0, 0, 0, 0, 0, 0, 1, 0], false, false, 20.0);
-    let base = RenderSettings { method: Method::Old, early_termination: 1.0, step: 0.5, ..RenderSettings::default() };
+    let base =
+        RenderSettings { method: Method::Old, early_termination: 1.0, step: 0.5, dense_run: 1, ..RenderSettings::default() };
     case.check(base, 140.05475695632984, 31.78594373375761, false).unwrap();
 }
 

@@ -30,9 +30,10 @@ pub enum Interval {
         /// Index of the segment's far end sample.
         end: i64,
     },
-    /// Ordinary samples at `k .. end` (at least one). Method `old` takes a run of them per fetch
-    /// through a coherent voxel's coherence length: every one is sampled exactly, so the length
-    /// only saves fetches.
+    /// Ordinary samples at `k .. end` (at least one). Every one is sampled exactly, so a run's
+    /// length only saves fetches: method `old` runs through material by a voxel's distance to the
+    /// nearest empty one, and either method takes at least the walker's minimum run where a code
+    /// gives an ordinary step.
     Dense {
         /// First sample index after the run.
         end: i64,
@@ -91,13 +92,23 @@ pub struct Walker<'a> {
     /// The rounding margin in the same units, rounded up.
     margin: i64,
     coherent: bool,
+    /// Samples an ordinary step takes at least (the dissertation's walk: 1).
+    run: i64,
 }
 
 impl<'a> Walker<'a> {
     /// A walker for a ray whose index-space displacement per sample is `step_in_index`. `coherent`
-    /// turns on `Coherent` intervals (method `new`).
+    /// turns on `Coherent` intervals (method `new`); `run` (at least 1) is the fewest ordinary
+    /// samples a fetch that gives an ordinary step takes ([`crate::RenderSettings::dense_run`]).
     /// `codes` is the coding array in `bricks` layout ([`super::Coding::bricked`]).
-    pub fn new(codes: &'a [u8], bricks: Bricks, dims: [usize; 3], step_in_index: Vec3, coherent: bool) -> Walker<'a> {
+    pub fn new(
+        codes: &'a [u8],
+        bricks: Bricks,
+        dims: [usize; 3],
+        step_in_index: Vec3,
+        coherent: bool,
+        run: u32,
+    ) -> Walker<'a> {
         Walker {
             codes,
             bricks,
@@ -105,6 +116,7 @@ impl<'a> Walker<'a> {
             per_voxel: fixed(1.0 / step_in_index.abs().max_element() as f64),
             margin: fixed(ROUNDING_MARGIN / step_in_index.abs().max_element() as f64) + 1,
             coherent,
+            run: run.max(1) as i64,
         }
     }
 
@@ -143,9 +155,10 @@ impl<'a> Walker<'a> {
             if !self.coherent {
                 // A dense run: samples k + j with j·step ≤ d − 1 − margin have base voxels within
                 // d − 1 of this one, all non-empty (d never exceeds the distance to the nearest
-                // empty voxel), so the one-at-a-time walk would take each of them densely too.
-                let j = (((d - 1) * self.per_voxel - self.margin) >> FIXED).min(last - k).max(0);
-                return Interval::Dense { end: k + j + 1 };
+                // empty voxel), so the one-at-a-time walk would take each of them densely too;
+                // and at least the minimum run.
+                let j = (((d - 1) * self.per_voxel - self.margin) >> FIXED).max(self.run - 1);
+                return Interval::Dense { end: k + j.min(last - k).max(0) + 1 };
             }
             let n = ((d * self.per_voxel) >> FIXED).min(last - k);
             // Fig. 4.27 counts coherence in samples and takes a segment from 2 on: here, a segment
@@ -154,6 +167,10 @@ impl<'a> Walker<'a> {
                 return Interval::Coherent { end: k + n };
             }
         }
-        Interval::Dense { end: k + 1 }
+        // An ordinary step, and the rest of the minimum run after it without reading the codes:
+        // near and in material a fetch costs about what an ordinary sample does, and an ordinary
+        // sample is exact (one of opacity 0 adds nothing), so the run only trades code reads for
+        // samples; it can only lower `new`'s error, never raise it above the bound.
+        Interval::Dense { end: k + (self.run - 1).min(last - k).max(0) + 1 }
     }
 }

@@ -294,6 +294,8 @@ pub struct Kernel<'a> {
     method: Method,
     /// Whether walkers cut coherent segments: method `new` on a coding with coherence distances.
     coherent: bool,
+    /// The walkers' minimum ordinary run.
+    dense_run: u32,
     segments: SegmentMode,
     by_opacity: bool,
     index_from_scene: (glam::DMat3, glam::DVec3),
@@ -355,6 +357,7 @@ impl<'a> Kernel<'a> {
             dims: d,
             method: s.method,
             coherent: s.method == Method::New && scene.coding.is_some_and(|c| c.encoder() != Encoder::None),
+            dense_run: s.dense_run,
             segments: s.segments,
             by_opacity: matches!(scene.opacity.color(), crate::transfer::VoxelColor::ByOpacity { .. }),
             index_from_scene: scene.index_from_scene,
@@ -583,7 +586,9 @@ impl<'a> Kernel<'a> {
         let step = self.step as f32;
         let walker = match (self.method, self.codes) {
             (Method::Reference, _) | (_, None) => None,
-            (_, Some((codes, bricks))) => Some(Walker::new(codes, bricks, self.dims, d_idx * step, self.coherent)),
+            (_, Some((codes, bricks))) => {
+                Some(Walker::new(codes, bricks, self.dims, d_idx * step, self.coherent, self.dense_run))
+            }
         };
         Some(RayWalk {
             walker,
@@ -959,7 +964,7 @@ impl<'a> Kernel<'a> {
             return Vec::new();
         };
         let (o, d, step) = (origin.as_vec3(), dir.as_vec3(), self.step as f32);
-        let w = Walker::new(codes, bricks, self.dims, d * step, self.coherent);
+        let w = Walker::new(codes, bricks, self.dims, d * step, self.coherent, self.dense_run);
         let mut out = Vec::new();
         let mut k = k0;
         while k <= k1 {

@@ -49,6 +49,19 @@ pub struct RenderSettings {
     /// Which SIMD lanes sample (every path gives the same image bytes).
     #[serde(default)]
     pub simd: Simd,
+    /// Ordinary samples the accelerated walk takes, at least, where a code gives an ordinary step
+    /// (default 8; 1 is the dissertation's walk, a code read per ordinary sample). Exact samples,
+    /// so `old` stays bit-identical to `reference` for any value; `new` takes fewer segments.
+    #[serde(default = "default_dense_run")]
+    pub dense_run: u32,
+}
+
+/// [`RenderSettings::dense_run`]'s default: half a batch of lanes, measured best on the BENCH.md
+/// scenes (bench/README.md).
+pub const DEFAULT_DENSE_RUN: u32 = 8;
+
+fn default_dense_run() -> u32 {
+    DEFAULT_DENSE_RUN
 }
 
 /// How a coherent segment is composited (SPEC §6, future direction 1).
@@ -84,6 +97,7 @@ impl Default for RenderSettings {
             method: Method::Reference,
             segments: SegmentMode::Loop,
             simd: Simd::Auto,
+            dense_run: DEFAULT_DENSE_RUN,
         }
     }
 }
