@@ -180,9 +180,27 @@ fn bad_input_gets_a_clear_error() {
     assert!(fails(p, &["bench", "--method", "magic"]).contains("reference, old, new"));
     assert!(fails(p, &["render", "--near", "5", "--far", "2"]).contains("--near"));
     assert!(fails(p, &["render", "--light", "spot:1,2,3"]).contains("dir, point"));
+    let out = voxray(p, &["render", "--dense-run", "0"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("1..=4096"));
     // The pipeline's memory is checked against the cap, not only the file's voxels.
     assert!(fails(p, &["render", "--phantom-size", "64", "--max-memory", "1M"]).contains("--max-memory"));
     assert!(fails(p, &["render", "--phantom-size", "16", "--resample", "2000,2000,2000"]).contains("--max-memory"));
+}
+
+/// Method `old` renders the reference's image bytes whatever its minimum ordinary run.
+#[test]
+fn old_matches_the_reference_for_any_dense_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let render = |extra: &[&str]| {
+        ok(p, &[&["render", "--phantom-size", "40", "--size", "48", "-o", "x.png"][..], extra].concat());
+        std::fs::read(p.join("x.png")).unwrap()
+    };
+    let reference = render(&["--method", "reference"]);
+    for run in ["1", "3", "8", "64"] {
+        assert_eq!(render(&["--method", "old", "--dense-run", run]), reference, "--dense-run {run}");
+    }
 }
 
 #[test]
