@@ -125,8 +125,13 @@ proptest! {
 #[test]
 fn a_batch_filled_inside_a_dense_run_continues_it() {
     let case = random_case([11, 13, 13], &[0, 0, 0, 0, 0, 0, 0, 1, 0], false, false, 20.0);
-    let base =
-        RenderSettings { method: Method::Old, early_termination: 1.0, step: 0.5, dense_run: 1, ..RenderSettings::default() };
+    let base = RenderSettings {
+        method: Method::Old,
+        early_termination: 1.0,
+        step: 0.5,
+        dense_run: 1,
+        ..RenderSettings::default()
+    };
     case.check(base, 140.05475695632984, 31.78594373375761, false).unwrap();
 }
 
@@ -183,4 +188,28 @@ fn the_kernel_takes_the_path_it_is_given() {
         RenderSettings::default(),
     );
     assert_eq!(Kernel::new(&scene).simd(), Simd::Scalar);
+}
+
+/// Rays that terminate within a few samples (opaque material) make later groups of a tile plan
+/// half batches, two of which share one evaluation: those paths give the scalar bytes too, for
+/// every method, and are really taken (8.8 samples evaluated per ray here; 12.8 with whole first
+/// batches).
+#[test]
+fn rays_that_terminate_at_once_share_evaluations() {
+    let dims = [20, 18, 22];
+    let n: usize = dims.iter().product();
+    // Opaque everywhere but a few empty cells, so that the walkers leap a little too.
+    let cells: Vec<u16> = (0..n).map(|i| if i % 7 == 0 { 0 } else { 60000 }).collect();
+    let case = random_case(dims, &cells, false, true, 20.0);
+    for method in Method::ALL {
+        for perspective in [false, true] {
+            let base = RenderSettings { method, early_termination: 0.5, ..RenderSettings::default() };
+            case.check(base, 30.0, 20.0, perspective).unwrap();
+            for simd in simd_paths() {
+                let f = case.render(RenderSettings { simd, ..base }, 30.0, 20.0, perspective, (48, 48));
+                let per_ray = f.stats.evaluated as f64 / f.stats.rays_hit as f64;
+                assert!(per_ray < 10.5, "{} {}: {per_ray:.1} samples evaluated per ray", simd.name(), method.name());
+            }
+        }
+    }
 }

@@ -10,7 +10,7 @@
 
 use glam::{Vec3, Vec3A};
 
-use super::lanes::{self, Batch, Evaluated, LANES, LaneContext, LeapContext, LeapLanes, RayLine, Simd, WALKERS};
+use super::lanes::{self, Batch, Evaluated, HALF, LANES, LaneContext, LeapContext, LeapLanes, RayLine, Simd, WALKERS};
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
 use crate::accel::intervals::{Interval, Method, Walker};
@@ -103,8 +103,15 @@ enum Event {
     /// One dense sample.
     Dense(Slot),
     /// Dense samples in the consecutive fresh lanes `from .. to`.
-    Run { from: u8, to: u8 },
-    Segment { s0: Slot, s1: u8, n: i64 },
+    Run {
+        from: u8,
+        to: u8,
+    },
+    Segment {
+        s0: Slot,
+        s1: u8,
+        n: i64,
+    },
 }
 
 /// Rays walked side by side by [`Kernel::cast_group`]: one per walker lane.
@@ -125,7 +132,17 @@ struct RayWalk<'a> {
     /// The end of the last dense run: a batch that filled up inside it is continued from there
     /// without a new fetch, so that the runs are the one-at-a-time loop's.
     run_end: i64,
+    /// Lanes this ray's next batch may fill: the group's choice for its first, [`LANES`] after.
+    cap: usize,
+    /// Whether no batch of this ray has been composited yet.
+    fresh: bool,
 }
+
+/// Lanes of the first batch of each ray in a tile's first group. Later groups of the tile take
+/// [`HALF`] where most rays of the group before finished in their first batch (opaque material:
+/// they terminate within a few samples), since two batches of at most `HALF` lanes are evaluated
+/// together; [`LANES`] otherwise (semi-transparent material, where a half batch only adds a round).
+const FIRST_BATCH: usize = LANES;
 
 /// The compositing steps of one batch, in ray order. Every event but a reused or carried start
 /// takes a lane of its own: 2·LANES is ample.
@@ -156,8 +173,7 @@ impl RayWalk<'_> {
     }
 
     fn start_batch(&mut self, batch: &mut Batch, events: &mut Events) {
-        batch.n = 0;
-        batch.line = self.line;
+        batch.start(self.line);
         events.n = 0;
         self.last_end = self.carried.as_ref().map(|&(bk, _)| (bk, Slot::Carried));
     }
@@ -167,7 +183,7 @@ impl RayWalk<'_> {
     #[inline]
     fn plan_step(&mut self, batch: &mut Batch, events: &mut Events, stats: &mut Stats, code: Option<u8>) -> bool {
         let k = self.k;
-        if k > self.k1 || batch.n + 2 > LANES {
+        if k > self.k1 || batch.n + 2 > self.cap {
             return false;
         }
         let interval = match &self.walker {
@@ -191,7 +207,7 @@ impl RayWalk<'_> {
             Interval::Dense { end } => {
                 let first = start(batch, self.last_end);
                 // The rest of the run, as far as the batch holds (the walk refetches after).
-                let stop = end.min(k + 1 + (LANES - batch.n) as i64);
+                let stop = end.min(k + 1 + (self.cap - batch.n) as i64);
                 let from = batch.n as u8;
                 for j in k + 1..stop {
                     batch.push(j);
@@ -219,7 +235,7 @@ impl RayWalk<'_> {
                 self.k = end;
             }
         }
-        self.k <= self.k1 && batch.n + 2 <= LANES
+        self.k <= self.k1 && batch.n + 2 <= self.cap
     }
 }
 
@@ -230,6 +246,16 @@ pub(crate) struct GroupScratch {
     rays: [Planned; GROUP],
     leap: LeapLanes,
     out: Evaluated,
+    /// Lanes of each ray's first batch in the next group.
+    first: usize,
+}
+
+impl GroupScratch {
+    /// Starts a tile: its first group's rays take [`FIRST_BATCH`] lanes first (so that a tile's
+    /// batches, and the statistics that count them, do not depend on the tiles a thread did before).
+    pub(crate) fn start_tile(&mut self) {
+        self.first = FIRST_BATCH;
+    }
 }
 
 impl Default for GroupScratch {
@@ -238,6 +264,7 @@ impl Default for GroupScratch {
             rays: std::array::from_fn(|_| Planned::default()),
             leap: LeapLanes::default(),
             out: Evaluated::default(),
+            first: FIRST_BATCH,
         }
     }
 }
@@ -544,12 +571,12 @@ impl<'a> Kernel<'a> {
         self.terminated(acc)
     }
 
-    /// Fills `out` with the samples at `batch`'s positions: in SIMD lanes where the kernel has them
-    /// (per-voxel colours scalar); all scalar otherwise.
-    fn evaluate(&self, batch: &Batch, out: &mut Evaluated, view: Vec3) {
+    /// Fills `out` with the samples at `batch`'s positions, each seen along its line: in SIMD lanes
+    /// where the kernel has them (per-voxel colours scalar); all scalar otherwise.
+    fn evaluate(&self, batch: &Batch, out: &mut Evaluated) {
         let at = |i: usize| batch.at(i);
         if let Some(ctx) = &self.lanes
-            && lanes::evaluate(self.simd, ctx, view.to_array(), batch, out)
+            && lanes::evaluate(self.simd, ctx, batch, out)
         {
             if ctx.tint.is_none() {
                 for i in 0..batch.n {
@@ -569,7 +596,7 @@ impl<'a> Kernel<'a> {
         debug_assert!(self.weigh.is_none(), "weighing needs the lanes");
         for i in 0..batch.n {
             let (p, pos) = at(i);
-            self.sample(p, pos, view).put(out, i);
+            self.sample(p, pos, -batch.line(i).d_scene).put(out, i);
         }
     }
 
@@ -605,12 +632,21 @@ impl<'a> Kernel<'a> {
             carried: None,
             last_end: None,
             run_end: k0,
+            cap: LANES,
+            fresh: true,
         })
     }
 
-    /// Composites the batch `walk` planned, from `out`; returns whether the ray is finished
-    /// (terminated early or past its last sample).
-    fn composite_batch(&self, walk: &mut RayWalk, events: &Events, out: &Evaluated, stats: &mut Stats) -> bool {
+    /// Composites the batch `walk` planned, from `out`, whose lanes start at `off` (its events count
+    /// from 0); returns whether the ray is finished (terminated early or past its last sample).
+    fn composite_batch(
+        &self,
+        walk: &mut RayWalk,
+        events: &Events,
+        out: &Evaluated,
+        off: usize,
+        stats: &mut Stats,
+    ) -> bool {
         let carried = walk.carried;
         // A lane met for the first time is a sample taken.
         let count = |slot: Slot, alpha: f32, stats: &mut Stats| {
@@ -621,7 +657,7 @@ impl<'a> Kernel<'a> {
         };
         let take = |slot: Slot, stats: &mut Stats| {
             let s = match slot {
-                Slot::Fresh(i) | Slot::Reused(i) => Sample::get(out, i as usize),
+                Slot::Fresh(i) | Slot::Reused(i) => Sample::get(out, i as usize + off),
                 Slot::Carried => carried.map(|(_, s)| s).unwrap_or_default(),
             };
             count(slot, s.alpha, stats);
@@ -634,7 +670,7 @@ impl<'a> Kernel<'a> {
                     match slot {
                         // The lanes weighed the batch's samples: opacity corrected, colour shaded.
                         Slot::Fresh(i) | Slot::Reused(i) if self.weigh.is_some() => {
-                            let i = i as usize;
+                            let i = i as usize + off;
                             let alpha = out.alpha[i];
                             count(slot, alpha, stats);
                             alpha > 0.0 && {
@@ -649,7 +685,9 @@ impl<'a> Kernel<'a> {
                         }
                     }
                 }
-                Event::Run { from, to } => self.composite_run(&mut walk.acc, out, from as usize..to as usize, stats),
+                Event::Run { from, to } => {
+                    self.composite_run(&mut walk.acc, out, from as usize + off..to as usize + off, stats)
+                }
                 Event::Segment { s0, s1, n } => {
                     let (a, b) = (take(s0, stats), take(Slot::Fresh(s1), stats));
                     stats.segments += 1;
@@ -663,17 +701,46 @@ impl<'a> Kernel<'a> {
             }
         }
         walk.carried = match walk.last_end {
-            Some((bk, Slot::Fresh(i) | Slot::Reused(i))) => Some((bk, Sample::get(out, i as usize))),
+            Some((bk, Slot::Fresh(i) | Slot::Reused(i))) => Some((bk, Sample::get(out, i as usize + off))),
             Some((_, Slot::Carried)) => walk.carried,
             None => None,
         };
         walk.k > walk.k1
     }
 
+    /// Composites a ray's evaluated batch (from lane `off` of `out`); a finished ray writes its
+    /// pixel and leaves the group. For a ray's first batch, returns whether the ray finished.
+    #[inline]
+    fn finish_batch(
+        &self,
+        walk: &mut Option<RayWalk<'a>>,
+        events: &Events,
+        out: &Evaluated,
+        off: usize,
+        stats: &mut Stats,
+        pixel: &mut [f32; 4],
+    ) -> Option<bool> {
+        let w = walk.as_mut()?;
+        let first = std::mem::replace(&mut w.fresh, false);
+        w.cap = LANES;
+        let finished = self.composite_batch(w, events, out, off, stats);
+        if finished {
+            *pixel = self.pixel(&w.acc);
+            *walk = None;
+        }
+        first.then_some(finished)
+    }
+
     /// Composites the fresh dense samples in `lanes` of `out`, in order; returns whether the ray
     /// is terminated (the samples after the one that terminated it are not taken).
     #[inline(always)]
-    fn composite_run(&self, acc: &mut Accumulator, out: &Evaluated, lanes: std::ops::Range<usize>, stats: &mut Stats) -> bool {
+    fn composite_run(
+        &self,
+        acc: &mut Accumulator,
+        out: &Evaluated,
+        lanes: std::ops::Range<usize>,
+        stats: &mut Stats,
+    ) -> bool {
         let (mut lit, mut taken) = (0, lanes.len());
         let mut done = false;
         for i in lanes.clone() {
@@ -797,13 +864,18 @@ impl<'a> Kernel<'a> {
         pixels: &mut [[f32; 4]],
     ) {
         debug_assert!(rays.len() <= GROUP && pixels.len() == rays.len());
-        let GroupScratch { rays: scratch, leap, out } = group;
+        let GroupScratch { rays: scratch, leap, out, first } = group;
+        // Rays that finished in their first batch, and rays that went on.
+        let (mut quick, mut slow) = (0u32, 0u32);
         let mut walks: [Option<RayWalk<'a>>; GROUP] = std::array::from_fn(|_| None);
         // The rays whose empty intervals SIMD lanes take (their lanes of `leap` are set here;
         // the others are never live, so what they hold does not matter).
         let mut vector = 0u64;
         for (g, ray) in rays.iter().enumerate() {
             walks[g] = self.begin(ray, stats);
+            if let Some(w) = &mut walks[g] {
+                w.cap = *first;
+            }
             match &walks[g] {
                 None => pixels[g] = self.miss(),
                 Some(w) => {
@@ -890,18 +962,49 @@ impl<'a> Kernel<'a> {
                     }
                 }
             }
+            // Evaluate and composite each planned batch; two of at most `HALF` samples share one
+            // evaluation (the first in the lanes below `HALF`, the second from it on).
+            let mut waiting: Option<usize> = None;
             for g in 0..GROUP {
-                let Some(w) = &mut walks[g] else { continue };
-                let finished = scratch[g].events.n == 0 || {
-                    stats.evaluated += scratch[g].batch.n as u64;
-                    self.evaluate(&scratch[g].batch, out, -w.line.d_scene);
-                    self.composite_batch(w, &scratch[g].events, out, stats)
-                };
-                if finished {
+                let Some(w) = &walks[g] else { continue };
+                let n = scratch[g].batch.n;
+                if scratch[g].events.n == 0 {
                     pixels[g] = self.pixel(&w.acc);
                     walks[g] = None;
+                    continue;
+                }
+                stats.evaluated += n as u64;
+                let batch = if n > HALF {
+                    (g, None)
+                } else if let Some(first) = waiting.take() {
+                    let (lo, hi) = scratch.split_at_mut(g);
+                    lo[first].batch.pair(&hi[0].batch);
+                    (first, Some(g))
+                } else {
+                    waiting = Some(g);
+                    continue;
+                };
+                self.evaluate(&scratch[batch.0].batch, out);
+                let rays = [Some((batch.0, 0)), batch.1.map(|h| (h, HALF))];
+                for (r, off) in rays.into_iter().flatten() {
+                    match self.finish_batch(&mut walks[r], &scratch[r].events, out, off, stats, &mut pixels[r]) {
+                        Some(true) => quick += 1,
+                        Some(false) => slow += 1,
+                        None => {}
+                    }
                 }
             }
+            if let Some(g) = waiting {
+                self.evaluate(&scratch[g].batch, out);
+                match self.finish_batch(&mut walks[g], &scratch[g].events, out, 0, stats, &mut pixels[g]) {
+                    Some(true) => quick += 1,
+                    Some(false) => slow += 1,
+                    None => {}
+                }
+            }
+        }
+        if quick + slow > 0 {
+            *first = if quick > slow { HALF } else { LANES };
         }
     }
 
@@ -922,7 +1025,7 @@ impl<'a> Kernel<'a> {
         let mut sum = 0.0f32;
         if let Some(ctx) = &self.lanes {
             let mut k = k0;
-            scratch.batch.line = RayLine { o, d, o_scene: Vec3::ZERO, d_scene: Vec3::ZERO, step };
+            scratch.batch.start(RayLine { o, d, o_scene: Vec3::ZERO, d_scene: Vec3::ZERO, step });
             while k <= k1 {
                 let batch = &mut scratch.batch;
                 batch.n = 0;
@@ -1032,24 +1135,37 @@ mod tests {
             let scene = Scene::new(&o, &v.geometry(), &Placement::default(), &lights, &Material::default(), settings);
             let k = Kernel::new(&scene);
             assert_eq!(k.simd(), simd);
-            let view = Vec3::new(0.1, -0.7, 0.7).normalize();
             let mut unit = || Vec3::new(rnd() as f32, rnd() as f32, rnd() as f32) / u32::MAX as f32;
-            for _ in 0..200 {
-                let mut s = Scratch::default();
-                // A random line through and around the volume, its samples scattered along it.
-                s.batch.line = RayLine {
+            for round in 0..300 {
+                // Random lines through and around the volume, their samples scattered along them:
+                // one ray's batch, or (every third round) two rays' halves evaluated together.
+                let mut line = || RayLine {
                     o: unit() * 8.0 - 0.5,
                     d: unit() - 0.5,
                     o_scene: unit(),
-                    d_scene: unit() - 0.5,
+                    d_scene: (unit() - 0.5).normalize(),
                     step: 0.5 + unit().x,
                 };
-                for _ in 0..LANES {
-                    s.batch.push((unit().x * 24.0) as i64 - 12);
+                let mut s = Scratch::default();
+                s.batch.start(line());
+                let paired = round % 3 == 0;
+                let mut other = Batch::default();
+                other.start(line());
+                for i in 0..LANES {
+                    let k = (unit().x * 24.0) as i64 - 12;
+                    if paired && i >= HALF {
+                        other.push(k)
+                    } else {
+                        s.batch.push(k)
+                    };
                 }
-                k.evaluate(&s.batch, &mut s.out, view);
+                if paired {
+                    s.batch.pair(&other);
+                }
+                k.evaluate(&s.batch, &mut s.out);
                 for i in 0..LANES {
                     let (p, pos) = s.batch.at(i);
+                    let view = -s.batch.line(i).d_scene;
                     let want = k.sample(p, pos, view);
                     let got = Sample::get(&s.out, i);
                     assert_eq!(got.alpha.to_bits(), want.alpha.to_bits(), "{} alpha at {p}", simd.name());

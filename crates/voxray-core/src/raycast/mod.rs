@@ -356,6 +356,7 @@ pub fn render_with_progress(
             } else {
                 // A group: `GROUP_ROWS` rows of the tile's pixels inside the footprint.
                 let mut out = [[0.0f32; 4]; march::GROUP];
+                scratch.start_tile();
                 for y in rows.clone().step_by(GROUP_ROWS) {
                     let ys = y..(y + GROUP_ROWS).min(rows.end);
                     rays.clear();

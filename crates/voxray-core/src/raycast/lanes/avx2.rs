@@ -205,11 +205,11 @@ unsafe impl Lanes for Avx2 {
 /// # Safety
 /// The CPU has AVX2; `ctx` satisfies [`LaneContext::supports`].
 #[target_feature(enable = "avx2")]
-pub(super) unsafe fn evaluate(ctx: &LaneContext, view: [f32; 3], batch: &Batch, out: &mut Evaluated) {
+pub(super) unsafe fn evaluate(ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) {
     let mut at = 0;
     while at < batch.n {
         // SAFETY: AVX2 is enabled here; the caller vouches for `ctx`.
-        unsafe { evaluate_lanes::<Avx2, true>(ctx, view, batch, at, out) };
+        unsafe { evaluate_lanes::<Avx2, true>(ctx, batch, at, out) };
         at += Avx2::N;
     }
 }
@@ -243,7 +243,7 @@ pub(super) unsafe fn resample(ctx: &LaneContext, batch: &Batch, out: &mut Evalua
     let mut at = 0;
     while at < batch.n {
         // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
-        unsafe { evaluate_lanes::<Avx2, false>(ctx, [0.0; 3], batch, at, out) };
+        unsafe { evaluate_lanes::<Avx2, false>(ctx, batch, at, out) };
         at += Avx2::N;
     }
 }

@@ -184,9 +184,9 @@ unsafe impl Lanes for Avx512 {
 /// # Safety
 /// The CPU has AVX-512F; `ctx` satisfies [`LaneContext::supports`].
 #[target_feature(enable = "avx512f")]
-pub(super) unsafe fn evaluate(ctx: &LaneContext, view: [f32; 3], batch: &Batch, out: &mut Evaluated) {
+pub(super) unsafe fn evaluate(ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) {
     // SAFETY: AVX-512F is enabled here; the caller vouches for `ctx`.
-    unsafe { evaluate_lanes::<Avx512, true>(ctx, view, batch, 0, out) };
+    unsafe { evaluate_lanes::<Avx512, true>(ctx, batch, 0, out) };
 }
 
 /// [`super::leap`], two vectors of 16 lanes.
@@ -215,7 +215,7 @@ pub(super) unsafe fn resample(ctx: &LaneContext, batch: &Batch, out: &mut Evalua
     let mut at = 0;
     while at < batch.n {
         // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
-        unsafe { evaluate_lanes::<Avx512, false>(ctx, [0.0; 3], batch, at, out) };
+        unsafe { evaluate_lanes::<Avx512, false>(ctx, batch, at, out) };
         at += Avx512::N;
     }
 }

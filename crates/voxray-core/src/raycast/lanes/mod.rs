@@ -95,13 +95,24 @@ impl RayLine {
     }
 }
 
-/// Up to [`LANES`] samples of one ray, by index: the lanes compute their positions.
-#[derive(Clone, Debug, Default)]
+/// Lanes a ray's batch holds when two rays share one evaluation.
+pub(crate) const HALF: usize = LANES / 2;
+
+/// Up to [`LANES`] samples, by index: the lanes compute their positions. Samples of one ray, or of
+/// two: lanes below `split` lie on `lines[0]`, the others on `lines[1]`.
+#[derive(Clone, Debug)]
 pub(crate) struct Batch {
     pub n: usize,
-    pub line: RayLine,
+    pub lines: [RayLine; 2],
+    pub split: usize,
     /// Each lane's sample index, as `f32` (the value `RayLine::at` multiplies by the step).
     pub k: [f32; LANES],
+}
+
+impl Default for Batch {
+    fn default() -> Self {
+        Batch { n: 0, lines: [RayLine::default(); 2], split: LANES, k: [0.0; LANES] }
+    }
 }
 
 impl Batch {
@@ -114,23 +125,67 @@ impl Batch {
         i
     }
 
+    /// Starts a batch of one ray's samples on `line`.
+    #[inline]
+    pub fn start(&mut self, line: RayLine) {
+        self.n = 0;
+        self.lines = [line; 2];
+        self.split = LANES;
+    }
+
+    /// The line lane `i` lies on.
+    #[inline]
+    pub fn line(&self, i: usize) -> &RayLine {
+        &self.lines[(i >= self.split) as usize]
+    }
+
     /// Lane `i`'s position in index space and in the scene, as the lanes compute it.
     #[inline]
     pub fn at(&self, i: usize) -> (glam::Vec3, glam::Vec3) {
-        let t = self.k[i] * self.line.step;
-        (self.line.o + self.line.d * t, self.line.o_scene + self.line.d_scene * t)
+        let l = self.line(i);
+        let t = self.k[i] * l.step;
+        (l.o + l.d * t, l.o_scene + l.d_scene * t)
+    }
+
+    /// Takes `other`'s samples (at most [`HALF`]) into lanes `HALF ..`, this batch holding at most
+    /// `HALF`: the two rays are evaluated together.
+    #[inline]
+    pub fn pair(&mut self, other: &Batch) {
+        debug_assert!(self.n <= HALF && other.n <= HALF && self.split == LANES);
+        self.k[HALF..HALF + other.n].copy_from_slice(&other.k[..other.n]);
+        self.lines[1] = other.lines[0];
+        self.split = HALF;
+        self.n = HALF + other.n;
     }
 }
 
-/// Lanes `at .. at + L::N` of `batch`: their positions along `o + d·t`, `t = k·step`.
+/// Lanes `at .. at + L::N` of a batch split at `split`: `lo` below it, `hi` from it on.
 #[inline(always)]
-fn batch_positions<L: Lanes>(batch: &Batch, at: usize, o: glam::Vec3, d: glam::Vec3) -> [L::F; 3] {
-    let t = L::mul(L::load(&batch.k, at), L::splat(batch.line.step));
+fn by_ray<L: Lanes>(split: usize, at: usize, lo: f32, hi: f32) -> L::F {
+    let below = split.saturating_sub(at).min(L::N);
+    if below == L::N {
+        L::splat(lo)
+    } else if below == 0 {
+        L::splat(hi)
+    } else {
+        let upper = ((1u32 << L::N) - 1) & !((1u32 << below) - 1);
+        L::select(L::from_bits(upper), L::splat(hi), L::splat(lo))
+    }
+}
+
+/// Lanes `at .. at + L::N` of `batch`: their positions along `o + d·t`, `t = k·step`, in index
+/// space or (`scene`) in the scene, each on its ray's line.
+#[inline(always)]
+fn batch_positions<L: Lanes>(batch: &Batch, at: usize, scene: bool) -> [L::F; 3] {
+    let ([a, b], s) = (&batch.lines, batch.split);
+    let t = L::mul(L::load(&batch.k, at), by_ray::<L>(s, at, a.step, b.step));
+    let ((oa, da), (ob, db)) =
+        if scene { ((a.o_scene, a.d_scene), (b.o_scene, b.d_scene)) } else { ((a.o, a.d), (b.o, b.d)) };
     // Written out: a closure (`array::from_fn`) is not inlined into the `#[target_feature]` caller.
     [
-        L::add(L::splat(o.x), L::mul(L::splat(d.x), t)),
-        L::add(L::splat(o.y), L::mul(L::splat(d.y), t)),
-        L::add(L::splat(o.z), L::mul(L::splat(d.z), t)),
+        L::add(by_ray::<L>(s, at, oa.x, ob.x), L::mul(by_ray::<L>(s, at, da.x, db.x), t)),
+        L::add(by_ray::<L>(s, at, oa.y, ob.y), L::mul(by_ray::<L>(s, at, da.y, db.y), t)),
+        L::add(by_ray::<L>(s, at, oa.z, ob.z), L::mul(by_ray::<L>(s, at, da.z, db.z), t)),
     ]
 }
 
@@ -179,19 +234,19 @@ impl LaneContext<'_> {
 
 /// Evaluates `batch` with `simd` (a resolved, available, non-scalar path). Returns false, computing
 /// nothing, when the path is not compiled in.
-/// `view` is the unit direction from the samples towards the eye.
-pub(crate) fn evaluate(simd: Simd, ctx: &LaneContext, view: [f32; 3], batch: &Batch, out: &mut Evaluated) -> bool {
+/// Each sample is seen along its line's direction (the view vector is `−d_scene`).
+pub(crate) fn evaluate(simd: Simd, ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) -> bool {
     match simd {
         #[cfg(target_arch = "x86_64")]
         Simd::Avx2 => {
             // SAFETY: `simd` was resolved against the running CPU's features.
-            unsafe { avx2::evaluate(ctx, view, batch, out) };
+            unsafe { avx2::evaluate(ctx, batch, out) };
             true
         }
         #[cfg(target_arch = "x86_64")]
         Simd::Avx512 => {
             // SAFETY: as above.
-            unsafe { avx512::evaluate(ctx, view, batch, out) };
+            unsafe { avx512::evaluate(ctx, batch, out) };
             true
         }
         _ => false,
@@ -595,7 +650,6 @@ fn axis<L: Lanes>(m1: L::F, c0: L::F, c1: L::F, c2: L::F, t: L::F) -> L::F {
 #[inline(always)]
 pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     ctx: &LaneContext,
-    view: [f32; 3],
     batch: &Batch,
     at: usize,
     out: &mut Evaluated,
@@ -604,7 +658,7 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     let zero = L::splat(0.0);
     // Lanes holding a sample of the batch.
     let active = L::from_bits(((1u32 << batch.n.saturating_sub(at).min(L::N)) - 1) & ((1u32 << L::N) - 1));
-    let position = batch_positions::<L>(batch, at, batch.line.o, batch.line.d);
+    let position = batch_positions::<L>(batch, at, false);
     // SAFETY: the caller's contract.
     let cell = unsafe { trilinear::<L>(ctx, position, active) };
     let Trilinear { i, f, base, corners: [c00, c10, c01, c11], raw } = cell;
@@ -736,7 +790,13 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     let ambient = L::splat(ctx.ka);
     let mut diffuse = [ambient; 3];
     let mut specular = [zero; 3];
-    let view = [L::splat(view[0]), L::splat(view[1]), L::splat(view[2])];
+    // Towards the eye: each line's −d_scene.
+    let ([a, b], s) = (&batch.lines, batch.split);
+    let view = [
+        L::neg(by_ray::<L>(s, at, a.d_scene.x, b.d_scene.x)),
+        L::neg(by_ray::<L>(s, at, a.d_scene.y, b.d_scene.y)),
+        L::neg(by_ray::<L>(s, at, a.d_scene.z, b.d_scene.z)),
+    ];
     for light in ctx.lights {
         let (to_light, intensity) = match *light {
             KernelLight::Directional { towards, color } => (
@@ -744,7 +804,7 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
                 [L::splat(color.x), L::splat(color.y), L::splat(color.z)],
             ),
             KernelLight::Point { position, color, ref_dist2 } => {
-                let pos = batch_positions::<L>(batch, at, batch.line.o_scene, batch.line.d_scene);
+                let pos = batch_positions::<L>(batch, at, true);
                 let d = [
                     L::sub(L::splat(position.x), pos[0]),
                     L::sub(L::splat(position.y), pos[1]),
