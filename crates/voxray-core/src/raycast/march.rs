@@ -709,9 +709,7 @@ impl<'a> Kernel<'a> {
     }
 
     /// Composites a ray's evaluated batch (from lane `off` of `out`); a finished ray writes its
-    /// pixel and leaves the group. A ray's first batch counts in `firsts`: `[0]` if the ray finished
-    /// with it, `[1]` if it goes on.
-    #[allow(clippy::too_many_arguments)]
+    /// pixel and leaves the group. For a ray's first batch, returns whether the ray finished.
     #[inline]
     fn finish_batch(
         &self,
@@ -721,19 +719,16 @@ impl<'a> Kernel<'a> {
         off: usize,
         stats: &mut Stats,
         pixel: &mut [f32; 4],
-        firsts: &mut [u32; 2],
-    ) {
-        let Some(w) = walk.as_mut() else { return };
+    ) -> Option<bool> {
+        let w = walk.as_mut()?;
         let first = std::mem::replace(&mut w.fresh, false);
         w.cap = LANES;
         let finished = self.composite_batch(w, events, out, off, stats);
-        if first {
-            firsts[!finished as usize] += 1;
-        }
         if finished {
             *pixel = self.pixel(&w.acc);
             *walk = None;
         }
+        first.then_some(finished)
     }
 
     /// Composites the fresh dense samples in `lanes` of `out`, in order; returns whether the ray
@@ -871,7 +866,7 @@ impl<'a> Kernel<'a> {
         debug_assert!(rays.len() <= GROUP && pixels.len() == rays.len());
         let GroupScratch { rays: scratch, leap, out, first } = group;
         // Rays that finished in their first batch, and rays that went on.
-        let mut firsts = [0u32; 2];
+        let (mut quick, mut slow) = (0u32, 0u32);
         let mut walks: [Option<RayWalk<'a>>; GROUP] = std::array::from_fn(|_| None);
         // The rays whose empty intervals SIMD lanes take (their lanes of `leap` are set here;
         // the others are never live, so what they hold does not matter).
@@ -992,15 +987,22 @@ impl<'a> Kernel<'a> {
                 self.evaluate(&scratch[batch.0].batch, out);
                 let rays = [Some((batch.0, 0)), batch.1.map(|h| (h, HALF))];
                 for (r, off) in rays.into_iter().flatten() {
-                    self.finish_batch(&mut walks[r], &scratch[r].events, out, off, stats, &mut pixels[r], &mut firsts);
+                    match self.finish_batch(&mut walks[r], &scratch[r].events, out, off, stats, &mut pixels[r]) {
+                        Some(true) => quick += 1,
+                        Some(false) => slow += 1,
+                        None => {}
+                    }
                 }
             }
             if let Some(g) = waiting {
                 self.evaluate(&scratch[g].batch, out);
-                self.finish_batch(&mut walks[g], &scratch[g].events, out, 0, stats, &mut pixels[g], &mut firsts);
+                match self.finish_batch(&mut walks[g], &scratch[g].events, out, 0, stats, &mut pixels[g]) {
+                    Some(true) => quick += 1,
+                    Some(false) => slow += 1,
+                    None => {}
+                }
             }
         }
-        let [quick, slow] = firsts;
         if quick + slow > 0 {
             *first = if quick > slow { HALF } else { LANES };
         }
