@@ -99,7 +99,7 @@ pub struct Walker<'a> {
 impl<'a> Walker<'a> {
     /// A walker for a ray whose index-space displacement per sample is `step_in_index`. `coherent`
     /// turns on `Coherent` intervals (method `new`); `run` (at least 1) is the fewest ordinary
-    /// samples a fetch that gives an ordinary step takes ([`crate::RenderSettings::dense_run`]).
+    /// samples a fetch that gives an ordinary step takes ([`crate::raycast::RenderSettings::dense_run`]).
     /// `codes` is the coding array in `bricks` layout ([`super::Coding::bricked`]).
     pub fn new(
         codes: &'a [u8],

@@ -269,7 +269,7 @@ impl Default for GroupScratch {
     }
 }
 
-/// One ray's planned batch: its sample positions and compositing steps.
+/// One ray's planned batch: its sample indices and compositing steps.
 #[derive(Default)]
 struct Planned {
     batch: Batch,
@@ -850,7 +850,8 @@ impl<'a> Kernel<'a> {
     /// accumulated opacity to `pixels`.
     ///
     /// Per ray, the walk runs ahead of compositing: it cuts the ray into intervals until a batch of
-    /// [`LANES`] sample positions is full, the batch is evaluated at once, and its samples are then
+    /// [`LANES`] samples is full (or [`HALF`], for a first batch where rays terminate at once; two
+    /// such halves are evaluated together), the batch is evaluated at once, and its samples are then
     /// composited in ray order. The walk does not depend on compositing, so the samples composited
     /// are exactly those the one-at-a-time loop would take; after early termination, the rest of
     /// the last batch is discarded. Statistics count composited samples only (fetches count the
