@@ -158,7 +158,7 @@ impl<'a> Walker<'a> {
                 // empty voxel), so the one-at-a-time walk would take each of them densely too;
                 // and at least the minimum run.
                 let j = (((d - 1) * self.per_voxel - self.margin) >> FIXED).max(self.run - 1);
-                return Interval::Dense { end: k + j.min(last - k).max(0) + 1 };
+                return dense(k, j, last);
             }
             let n = ((d * self.per_voxel) >> FIXED).min(last - k);
             // Fig. 4.27 counts coherence in samples and takes a segment from 2 on: here, a segment
@@ -171,6 +171,12 @@ impl<'a> Walker<'a> {
         // near and in material a fetch costs about what an ordinary sample does, and an ordinary
         // sample is exact (one of opacity 0 adds nothing), so the run only trades code reads for
         // samples; it can only lower `new`'s error, never raise it above the bound.
-        Interval::Dense { end: k + (self.run - 1).min(last - k).max(0) + 1 }
+        dense(k, self.run - 1, last)
     }
+}
+
+/// Ordinary samples `k ..= k + j`, trimmed at the ray's last sample `last`.
+#[inline]
+fn dense(k: i64, j: i64, last: i64) -> Interval {
+    Interval::Dense { end: k + j.min(last - k).max(0) + 1 }
 }

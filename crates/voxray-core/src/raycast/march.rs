@@ -600,32 +600,44 @@ impl<'a> Kernel<'a> {
         }
     }
 
+    /// The ray in index space (`f64`, for its sample range) and the line its samples lie on.
+    #[inline(always)]
+    fn line(&self, ray: &Ray) -> (glam::DVec3, glam::DVec3, RayLine) {
+        let (m, b) = self.index_from_scene;
+        let (origin, dir) = (m * ray.origin + b, m * ray.dir);
+        let line = RayLine {
+            o: origin.as_vec3(),
+            d: dir.as_vec3(),
+            o_scene: ray.origin.as_vec3(),
+            d_scene: ray.dir.as_vec3(),
+            step: self.step as f32,
+        };
+        (origin, dir, line)
+    }
+
+    /// The ray's first and last sample index inside the volume and its line: `None` if it misses.
+    #[inline(always)]
+    fn locate(&self, ray: &Ray) -> Option<(i64, i64, RayLine)> {
+        let (origin, dir, line) = self.line(ray);
+        let (k0, k1) = self.sample_range(origin, dir, ray)?;
+        Some((k0, k1, line))
+    }
+
     /// Starts a ray: `None` if it misses the volume.
     #[inline(always)]
     fn begin(&self, ray: &Ray, stats: &mut Stats) -> Option<RayWalk<'a>> {
         stats.rays += 1;
-        let (m, b) = self.index_from_scene;
-        let origin = m * ray.origin + b;
-        let dir = m * ray.dir;
-        let (k0, k1) = self.sample_range(origin, dir, ray)?;
+        let (k0, k1, line) = self.locate(ray)?;
         stats.rays_hit += 1;
-        let d_idx = dir.as_vec3();
-        let step = self.step as f32;
         let walker = match (self.method, self.codes) {
             (Method::Reference, _) | (_, None) => None,
             (_, Some((codes, bricks))) => {
-                Some(Walker::new(codes, bricks, self.dims, d_idx * step, self.coherent, self.dense_run))
+                Some(Walker::new(codes, bricks, self.dims, line.d * line.step, self.coherent, self.dense_run))
             }
         };
         Some(RayWalk {
             walker,
-            line: RayLine {
-                o: origin.as_vec3(),
-                d: d_idx,
-                o_scene: ray.origin.as_vec3(),
-                d_scene: ray.dir.as_vec3(),
-                step,
-            },
+            line,
             k: k0,
             k1,
             acc: Accumulator::EMPTY,
@@ -671,13 +683,8 @@ impl<'a> Kernel<'a> {
                         // The lanes weighed the batch's samples: opacity corrected, colour shaded.
                         Slot::Fresh(i) | Slot::Reused(i) if self.weigh.is_some() => {
                             let i = i as usize + off;
-                            let alpha = out.alpha[i];
-                            count(slot, alpha, stats);
-                            alpha > 0.0 && {
-                                let shaded = Vec3A::new(out.shaded[0][i], out.shaded[1][i], out.shaded[2][i]);
-                                walk.acc.add_shaded(out.weight[i], shaded);
-                                self.terminated(&walk.acc)
-                            }
+                            count(slot, out.alpha[i], stats);
+                            out.alpha[i] > 0.0 && self.add_weighed(&mut walk.acc, out, i)
                         }
                         _ => {
                             let s = take(slot, stats);
@@ -731,6 +738,14 @@ impl<'a> Kernel<'a> {
         first.then_some(finished)
     }
 
+    /// Composites lane `i` of `out`, which the lanes weighed (opacity corrected, colour shaded);
+    /// returns whether the ray is terminated.
+    #[inline(always)]
+    fn add_weighed(&self, acc: &mut Accumulator, out: &Evaluated, i: usize) -> bool {
+        acc.add_shaded(out.weight[i], Vec3A::new(out.shaded[0][i], out.shaded[1][i], out.shaded[2][i]));
+        self.terminated(acc)
+    }
+
     /// Composites the fresh dense samples in `lanes` of `out`, in order; returns whether the ray
     /// is terminated (the samples after the one that terminated it are not taken).
     #[inline(always)]
@@ -748,12 +763,7 @@ impl<'a> Kernel<'a> {
             if alpha > 0.0 {
                 lit += 1;
                 done = match self.weigh {
-                    // The lanes weighed the batch's samples: opacity corrected, colour shaded.
-                    Some(_) => {
-                        let shaded = Vec3A::new(out.shaded[0][i], out.shaded[1][i], out.shaded[2][i]);
-                        acc.add_shaded(out.weight[i], shaded);
-                        self.terminated(acc)
-                    }
+                    Some(_) => self.add_weighed(acc, out, i),
                     None => {
                         let s = Sample::get(out, i);
                         self.composite(acc, s.alpha, &s.shading, s.color)
@@ -866,8 +876,8 @@ impl<'a> Kernel<'a> {
     ) {
         debug_assert!(rays.len() <= GROUP && pixels.len() == rays.len());
         let GroupScratch { rays: scratch, leap, out, first } = group;
-        // Rays that finished in their first batch, and rays that went on.
-        let (mut quick, mut slow) = (0u32, 0u32);
+        // Rays that finished with their first batch, and rays that went on.
+        let mut firsts = [0u32; 2];
         let mut walks: [Option<RayWalk<'a>>; GROUP] = std::array::from_fn(|_| None);
         // The rays whose empty intervals SIMD lanes take (their lanes of `leap` are set here;
         // the others are never live, so what they hold does not matter).
@@ -988,22 +998,22 @@ impl<'a> Kernel<'a> {
                 self.evaluate(&scratch[batch.0].batch, out);
                 let rays = [Some((batch.0, 0)), batch.1.map(|h| (h, HALF))];
                 for (r, off) in rays.into_iter().flatten() {
-                    match self.finish_batch(&mut walks[r], &scratch[r].events, out, off, stats, &mut pixels[r]) {
-                        Some(true) => quick += 1,
-                        Some(false) => slow += 1,
-                        None => {}
+                    if let Some(done) =
+                        self.finish_batch(&mut walks[r], &scratch[r].events, out, off, stats, &mut pixels[r])
+                    {
+                        firsts[!done as usize] += 1;
                     }
                 }
             }
             if let Some(g) = waiting {
                 self.evaluate(&scratch[g].batch, out);
-                match self.finish_batch(&mut walks[g], &scratch[g].events, out, 0, stats, &mut pixels[g]) {
-                    Some(true) => quick += 1,
-                    Some(false) => slow += 1,
-                    None => {}
+                if let Some(done) = self.finish_batch(&mut walks[g], &scratch[g].events, out, 0, stats, &mut pixels[g])
+                {
+                    firsts[!done as usize] += 1;
                 }
             }
         }
+        let [quick, slow] = firsts;
         if quick + slow > 0 {
             *first = if quick > slow { HALF } else { LANES };
         }
@@ -1019,14 +1029,11 @@ impl<'a> Kernel<'a> {
     /// [`Kernel::resample_only`] with the kernel's lane path: 16 samples at a time in SIMD lanes
     /// where the kernel has them.
     pub(crate) fn resample_ray(&self, ray: &Ray, scratch: &mut Scratch) -> (u64, f32) {
-        let (m, b) = self.index_from_scene;
-        let (origin, dir) = (m * ray.origin + b, m * ray.dir);
-        let Some((k0, k1)) = self.sample_range(origin, dir, ray) else { return (0, 0.0) };
-        let (o, d, step) = (origin.as_vec3(), dir.as_vec3(), self.step as f32);
+        let Some((k0, k1, line)) = self.locate(ray) else { return (0, 0.0) };
         let mut sum = 0.0f32;
         if let Some(ctx) = &self.lanes {
             let mut k = k0;
-            scratch.batch.start(RayLine { o, d, o_scene: Vec3::ZERO, d_scene: Vec3::ZERO, step });
+            scratch.batch.start(line);
             while k <= k1 {
                 let batch = &mut scratch.batch;
                 batch.n = 0;
@@ -1047,7 +1054,7 @@ impl<'a> Kernel<'a> {
             return ((k1 - k0 + 1) as u64, sum);
         }
         for k in k0..=k1 {
-            sum += self.resample_point(o + d * (k as f32 * step));
+            sum += self.resample_point(line.at(k).0);
         }
         ((k1 - k0 + 1) as u64, sum)
     }
@@ -1062,17 +1069,14 @@ impl<'a> Kernel<'a> {
     /// The intervals one ray is cut into, from its first sample to its last (no early termination):
     /// for testing the interval contract.
     pub fn intervals(&self, ray: &Ray) -> Vec<(i64, Interval)> {
-        let (m, b) = self.index_from_scene;
-        let (origin, dir) = (m * ray.origin + b, m * ray.dir);
-        let (Some((k0, k1)), Some((codes, bricks))) = (self.sample_range(origin, dir, ray), self.codes) else {
+        let (Some((k0, k1, line)), Some((codes, bricks))) = (self.locate(ray), self.codes) else {
             return Vec::new();
         };
-        let (o, d, step) = (origin.as_vec3(), dir.as_vec3(), self.step as f32);
-        let w = Walker::new(codes, bricks, self.dims, d * step, self.coherent, self.dense_run);
+        let w = Walker::new(codes, bricks, self.dims, line.d * line.step, self.coherent, self.dense_run);
         let mut out = Vec::new();
         let mut k = k0;
         while k <= k1 {
-            let iv = w.at(o + d * (k as f32 * step), k, k1);
+            let iv = w.at(line.at(k).0, k, k1);
             out.push((k, iv));
             k = match iv {
                 Interval::Empty { end } | Interval::Coherent { end } => end,
@@ -1084,15 +1088,12 @@ impl<'a> Kernel<'a> {
 
     /// Opacity of sample `k` of a ray (for testing the interval contract).
     pub fn sample_opacity(&self, ray: &Ray, k: i64) -> f32 {
-        let (m, b) = self.index_from_scene;
-        let (o, d) = ((m * ray.origin + b).as_vec3(), (m * ray.dir).as_vec3());
-        self.sampler.opacity(o + d * (k as f32 * self.step as f32))
+        self.sampler.opacity(self.line(ray).2.at(k).0)
     }
 
     /// The ray's first and last sample index inside the volume.
     pub fn range(&self, ray: &Ray) -> Option<(i64, i64)> {
-        let (m, b) = self.index_from_scene;
-        self.sample_range(m * ray.origin + b, m * ray.dir, ray)
+        self.locate(ray).map(|(k0, k1, _)| (k0, k1))
     }
 }
 

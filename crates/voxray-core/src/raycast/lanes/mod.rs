@@ -90,7 +90,13 @@ impl RayLine {
     /// Sample `k`'s position in index space and in the scene.
     #[inline(always)]
     pub fn at(&self, k: i64) -> (glam::Vec3, glam::Vec3) {
-        let t = k as f32 * self.step;
+        self.at_index(k as f32)
+    }
+
+    /// [`RayLine::at`] of the sample index already as `f32` (as a [`Batch`] holds it).
+    #[inline(always)]
+    pub fn at_index(&self, k: f32) -> (glam::Vec3, glam::Vec3) {
+        let t = k * self.step;
         (self.o + self.d * t, self.o_scene + self.d_scene * t)
     }
 }
@@ -142,9 +148,7 @@ impl Batch {
     /// Lane `i`'s position in index space and in the scene, as the lanes compute it.
     #[inline]
     pub fn at(&self, i: usize) -> (glam::Vec3, glam::Vec3) {
-        let l = self.line(i);
-        let t = self.k[i] * l.step;
-        (l.o + l.d * t, l.o_scene + l.d_scene * t)
+        self.line(i).at_index(self.k[i])
     }
 
     /// Takes `other`'s samples (at most [`HALF`]) into lanes `HALF ..`, this batch holding at most
@@ -797,6 +801,8 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
         L::neg(by_ray::<L>(s, at, a.d_scene.y, b.d_scene.y)),
         L::neg(by_ray::<L>(s, at, a.d_scene.z, b.d_scene.z)),
     ];
+    // The samples' scene positions, for point lights: computed at the first one.
+    let mut scene_pos: Option<[L::F; 3]> = None;
     for light in ctx.lights {
         let (to_light, intensity) = match *light {
             KernelLight::Directional { towards, color } => (
@@ -804,7 +810,15 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
                 [L::splat(color.x), L::splat(color.y), L::splat(color.z)],
             ),
             KernelLight::Point { position, color, ref_dist2 } => {
-                let pos = batch_positions::<L>(batch, at, true);
+                // Written out: a closure (`get_or_insert_with`) is not inlined into the caller.
+                let pos = match scene_pos {
+                    Some(pos) => pos,
+                    None => {
+                        let pos = batch_positions::<L>(batch, at, true);
+                        scene_pos = Some(pos);
+                        pos
+                    }
+                };
                 let d = [
                     L::sub(L::splat(position.x), pos[0]),
                     L::sub(L::splat(position.y), pos[1]),
