@@ -15,6 +15,10 @@ impl Image {
     pub fn new(width: usize, height: usize) -> Image {
         Image { width, height, pixels: vec![[0.0; 4]; width * height] }
     }
+    /// An image of one colour.
+    pub fn filled(width: usize, height: usize, pixel: [f32; 4]) -> Image {
+        Image { width, height, pixels: vec![pixel; width * height] }
+    }
     /// Width in pixels.
     pub fn width(&self) -> usize {
         self.width

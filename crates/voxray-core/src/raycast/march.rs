@@ -138,8 +138,8 @@ struct RayWalk<'a> {
     fresh: bool,
 }
 
-/// Lanes of the first batch of each ray in a tile's first group. Later groups of the tile take
-/// [`HALF`] where most rays of the group before finished in their first batch (opaque material:
+/// Lanes of the first batch of each ray in a band's first group. Later groups of the band take
+/// [`HALF`] where most rays of the group before (to the left) finished in their first batch (opaque material:
 /// they terminate within a few samples), since two batches of at most `HALF` lanes are evaluated
 /// together; [`LANES`] otherwise (semi-transparent material, where a half batch only adds a round).
 const FIRST_BATCH: usize = LANES;
@@ -251,9 +251,10 @@ pub(crate) struct GroupScratch {
 }
 
 impl GroupScratch {
-    /// Starts a tile: its first group's rays take [`FIRST_BATCH`] lanes first (so that a tile's
-    /// batches, and the statistics that count them, do not depend on the tiles a thread did before).
-    pub(crate) fn start_tile(&mut self) {
+    /// Starts a band of rows: its first group's rays take [`FIRST_BATCH`] lanes first (so that a
+    /// band's batches, and the statistics that count them, do not depend on the bands a thread did
+    /// before).
+    pub(crate) fn start_band(&mut self) {
         self.first = FIRST_BATCH;
     }
 }

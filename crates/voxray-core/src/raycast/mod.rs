@@ -1,7 +1,9 @@
 //! The ray caster (SPEC §1, §3): a prepared [`Scene`] and a [`Camera`] give a [`Frame`].
 //!
-//! Rays are cast per pixel, grouped in square tiles that `rayon` spreads over threads. Each pixel is
-//! computed alone from immutable inputs, so the image is bit-identical for any thread count; the
+//! Rays are cast per pixel, in bands of rows that `rayon` spreads over threads and that are written
+//! into the image in place; a band's rays are cast in groups of one tile's columns, and only where
+//! they can meet the volume's box (its outline on the image). Each pixel is computed alone from
+//! immutable inputs, so the image is bit-identical for any thread count; the
 //! statistics are integer sums and equally deterministic.
 
 mod lanes;
@@ -252,36 +254,77 @@ impl<'a> Scene<'a> {
     }
 }
 
-/// Edge of the square pixel tiles handed to threads.
+/// Columns of a group of rays (and edge of the bound's square tiles).
 const TILE: usize = 16;
-/// Tile rows cast together as one group of rays.
+/// Rows of a band, cast together as groups of rays.
 const GROUP_ROWS: usize = march::GROUP / TILE;
 const _: () = assert!(GROUP_ROWS * TILE == march::GROUP);
 
-/// The pixels whose rays can meet the volume's box: the rectangle around its projected corners,
-/// two pixels wider on every side for rounding, as `[x0, y0, x1, y1)`; the whole image when a
-/// corner is at or behind a perspective eye. A ray outside it misses the box, since every point
-/// of the box projects into the corners' convex hull.
-fn footprint(scene: &Scene, pixels: &PixelRays, width: usize, height: usize) -> [usize; 4] {
-    let all = [0, 0, width, height];
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+/// The pixels whose rays can meet the volume's box: per image row, the columns `[x0, x1)` where
+/// the convex hull of the box's projected corners lies within two pixels of the row, two pixels
+/// wider on either side for rounding; every column when a corner is at or behind a perspective
+/// eye. A ray outside its row's span misses the box, since every point of the box projects into
+/// the corners' convex hull (for a box wholly in front of the eye).
+fn footprint(scene: &Scene, pixels: &PixelRays, width: usize, height: usize) -> Vec<[usize; 2]> {
+    const MARGIN: f64 = 2.0;
+    let all = vec![[0, width]; height];
+    let mut points = Vec::with_capacity(8);
     for c in &scene.corners {
-        let Some(p) = pixels.project(*c) else { return all };
-        for a in 0..2 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
+        match pixels.project(*c) {
+            Some(p) if p[0].is_finite() && p[1].is_finite() => points.push(p),
+            _ => return all,
         }
     }
-    if !(lo[0].is_finite() && lo[1].is_finite() && hi[0].is_finite() && hi[1].is_finite()) {
-        return all;
+    let hull = convex_hull(points);
+    let clamp = |v: f64| v.clamp(0.0, width as f64) as usize;
+    (0..height)
+        .map(|y| {
+            // The hull's extent in x over the strip of rows within the margin: at its vertices
+            // inside the strip and where its edges cross the strip's two edges.
+            let (lo, hi) = (y as f64 - MARGIN, y as f64 + MARGIN);
+            let (mut x0, mut x1) = (f64::INFINITY, f64::NEG_INFINITY);
+            let mut take = |x: f64| {
+                x0 = x0.min(x);
+                x1 = x1.max(x);
+            };
+            for (i, a) in hull.iter().enumerate() {
+                if (lo..=hi).contains(&a[1]) {
+                    take(a[0]);
+                }
+                let b = hull[(i + 1) % hull.len()];
+                for edge in [lo, hi] {
+                    let (ya, yb) = (a[1].min(b[1]), a[1].max(b[1]));
+                    if ya < edge && edge < yb {
+                        take(a[0] + (b[0] - a[0]) * (edge - a[1]) / (b[1] - a[1]));
+                    }
+                }
+            }
+            if x0 > x1 { [0, 0] } else { [clamp(x0.floor() - MARGIN), clamp(x1.ceil() + MARGIN + 1.0)] }
+        })
+        .collect()
+}
+
+/// The convex hull of `points`, counter-clockwise (Andrew's monotone chain); a lone point or a
+/// segment for degenerate input.
+fn convex_hull(mut points: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
+    points.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    points.dedup();
+    if points.len() < 3 {
+        return points;
     }
-    let clamp = |v: f64, n: usize| v.clamp(0.0, n as f64) as usize;
-    [
-        clamp(lo[0].floor() - 2.0, width),
-        clamp(lo[1].floor() - 2.0, height),
-        clamp(hi[0].ceil() + 3.0, width),
-        clamp(hi[1].ceil() + 3.0, height),
-    ]
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+    let mut hull: Vec<[f64; 2]> = Vec::with_capacity(2 * points.len());
+    for pass in [&points[..], &points.iter().rev().copied().collect::<Vec<_>>()[..]] {
+        let base = hull.len();
+        for &p in pass {
+            while hull.len() >= base + 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
+                hull.pop();
+            }
+            hull.push(p);
+        }
+        hull.pop();
+    }
+    hull
 }
 
 /// Renders `scene` seen by `camera` into a `width × height` image.
@@ -319,7 +362,66 @@ pub fn resample_bound(scene: &Scene, camera: &Camera, width: usize, height: usiz
     (samples, start.elapsed().as_secs_f64() * 1e3)
 }
 
-/// [`render`], calling `progress(tiles_done, tiles_total)` as tiles finish (from any thread).
+thread_local! {
+    /// Each thread's group scratch, kept from render to render.
+    static SCRATCH: std::cell::RefCell<Box<march::GroupScratch>> = std::cell::RefCell::default();
+}
+
+/// Casts the rays of the band of rows from `y0` whose pixels are `px`, each row at the columns of
+/// its span, into `px`.
+fn cast_band(
+    kernel: &march::Kernel,
+    pixels: &PixelRays,
+    spans: &[[usize; 2]],
+    y0: usize,
+    width: usize,
+    px: &mut [[f32; 4]],
+    stats: &mut Stats,
+) {
+    // Every pixel counts as a ray cast: `begin` counts those in the spans again.
+    let inside: usize = spans.iter().map(|[a, b]| b.saturating_sub(*a)).sum();
+    stats.rays -= inside as u64;
+    let rows = || spans.iter().enumerate().filter(|(_, [a, b])| a < b).map(|(r, &s)| (y0 + r, s));
+    if kernel.simd() == Simd::Scalar {
+        for (y, [a, b]) in rows() {
+            for x in a..b {
+                px[(y - y0) * width + x] = kernel.cast_one(&pixels.ray(x, y), stats);
+            }
+        }
+        return;
+    }
+    let (Some(first), Some(last)) = (rows().map(|(_, [a, _])| a).min(), rows().map(|(_, [_, b])| b).max()) else {
+        return;
+    };
+    SCRATCH.with_borrow_mut(|scratch| {
+        scratch.start_band();
+        let mut rays = Vec::with_capacity(march::GROUP);
+        let mut out = [[0.0f32; 4]; march::GROUP];
+        // A group: the band's rows at one tile's columns, each row inside its span.
+        let mut x = first;
+        while x < last {
+            let end = (x - x % TILE + TILE).min(last);
+            let cut = |[a, b]: [usize; 2]| a.max(x)..b.min(end);
+            rays.clear();
+            for (y, span) in rows() {
+                rays.extend(cut(span).map(|x| pixels.ray(x, y)));
+            }
+            if !rays.is_empty() {
+                kernel.cast_group(&rays, stats, scratch, &mut out[..rays.len()]);
+                let mut at = 0;
+                for (y, span) in rows() {
+                    let xs = cut(span);
+                    let n = xs.len();
+                    px[(y - y0) * width + xs.start.min(xs.end)..][..n].copy_from_slice(&out[at..at + n]);
+                    at += n;
+                }
+            }
+            x = end;
+        }
+    });
+}
+
+/// [`render`], calling `progress(bands_done, bands_total)` as bands of rows finish (from any thread).
 pub fn render_with_progress(
     scene: &Scene,
     camera: &Camera,
@@ -328,66 +430,31 @@ pub fn render_with_progress(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Frame {
     let start = Instant::now();
-    let tiles_x = width.div_ceil(TILE);
-    let tiles_y = height.div_ceil(TILE);
-    let total = tiles_x * tiles_y;
-    let done = AtomicUsize::new(0);
     let kernel = march::Kernel::new(scene);
     let pixels = camera.pixels(width, height);
-    let [fx0, fy0, fx1, fy1] = footprint(scene, &pixels, width, height);
-    let tiles: Vec<(Vec<[f32; 4]>, Stats)> = (0..total)
-        .into_par_iter()
-        .map_init(Box::<march::GroupScratch>::default, |scratch, t| {
-            let (x0, y0) = ((t % tiles_x) * TILE, (t / tiles_x) * TILE);
-            let (x1, y1) = ((x0 + TILE).min(width), (y0 + TILE).min(height));
-            let mut stats = Stats::default();
-            // Pixels outside the footprint miss the volume: background, without a ray.
-            let mut px = vec![kernel.miss(); (x1 - x0) * (y1 - y0)];
-            let (cx0, cx1) = (x0.max(fx0), x1.min(fx1));
-            let mut rays = Vec::with_capacity(march::GROUP);
-            let rows = if cx0 < cx1 { y0.max(fy0)..y1.min(fy1) } else { 0..0 };
-            let (stride, span) = (x1 - x0, cx1.saturating_sub(cx0));
-            if kernel.simd() == Simd::Scalar {
-                for y in rows {
-                    for x in cx0..cx1 {
-                        px[(y - y0) * stride + x - x0] = kernel.cast_one(&pixels.ray(x, y), &mut stats);
-                    }
-                }
-            } else {
-                // A group: `GROUP_ROWS` rows of the tile's pixels inside the footprint.
-                let mut out = [[0.0f32; 4]; march::GROUP];
-                scratch.start_tile();
-                for y in rows.clone().step_by(GROUP_ROWS) {
-                    let ys = y..(y + GROUP_ROWS).min(rows.end);
-                    rays.clear();
-                    rays.extend(
-                        ys.clone().flat_map(|y| (cx0..cx1).map(move |x| (x, y))).map(|(x, y)| pixels.ray(x, y)),
-                    );
-                    kernel.cast_group(&rays, &mut stats, scratch, &mut out[..rays.len()]);
-                    for (r, y) in ys.enumerate() {
-                        px[(y - y0) * stride + cx0 - x0..][..span].copy_from_slice(&out[r * span..][..span]);
-                    }
-                }
-            }
-            // Every pixel is a ray cast (`begin` counted those inside again).
-            stats.rays = px.len() as u64;
-            progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
-            (px, stats)
+    let spans = footprint(scene, &pixels, width, height);
+    // Pixels outside the footprint miss the volume: background, without a ray.
+    let mut image = Image::filled(width, height, kernel.miss());
+    let bands = height.div_ceil(GROUP_ROWS);
+    let done = AtomicUsize::new(0);
+    // Bands of `GROUP_ROWS` rows, written in place; a band's groups are its `TILE`-wide columns,
+    // cast from left to right with one scratch (reset per band, so that a band's batches, and the
+    // statistics that count them, do not depend on the bands a thread did before).
+    let mut stats = image
+        .pixels_mut()
+        .par_chunks_mut(width * GROUP_ROWS)
+        .enumerate()
+        .map(|(band, px)| {
+            let (y0, y1) = (band * GROUP_ROWS, (band * GROUP_ROWS + GROUP_ROWS).min(height));
+            let mut stats = Stats { rays: px.len() as u64, ..Stats::default() };
+            cast_band(&kernel, &pixels, &spans[y0..y1], y0, width, px, &mut stats);
+            progress(done.fetch_add(1, Ordering::Relaxed) + 1, bands);
+            stats
         })
-        .collect();
-
-    // Assemble tiles in order.
-    let mut image = Image::new(width, height);
-    let mut stats = Stats::default();
-    for (t, (px, s)) in tiles.iter().enumerate() {
-        let (x0, y0) = ((t % tiles_x) * TILE, (t / tiles_x) * TILE);
-        let w = (x0 + TILE).min(width) - x0;
-        for (r, row) in px.chunks(w).enumerate() {
-            let off = (y0 + r) * width + x0;
-            image.pixels_mut()[off..off + w].copy_from_slice(row);
-        }
-        stats.add(s);
-    }
+        .reduce(Stats::default, |mut a, b| {
+            a.add(&b);
+            a
+        });
     if scene.settings.gray {
         for p in image.pixels_mut() {
             let l = luminance(p);
@@ -405,7 +472,8 @@ mod tests {
     use crate::camera::Projection;
 
     /// Every pixel left out of the footprint has a ray that misses the volume's box, for cameras
-    /// near and far, perspective and orthographic, with the box off-centre.
+    /// near and far, perspective and orthographic, with the box off-centre; and the footprint is
+    /// tight.
     #[test]
     fn pixels_outside_the_footprint_miss_the_box() {
         let dims = [9, 6, 13];
@@ -418,8 +486,8 @@ mod tests {
         let scene =
             Scene::new(&o, &v.geometry(), &Placement::default(), &[], &Material::default(), RenderSettings::default());
         let kernel = march::Kernel::new(&scene);
-        let (w, h) = (61, 47);
-        let mut culled = 0;
+        let (w, h) = (161, 127);
+        let (mut culled, mut kept, mut missed_inside) = (0, 0, 0);
         for (az, el, zoom, perspective) in
             [(30.0, 20.0, 1.0, true), (200.0, -60.0, 3.0, true), (90.0, 10.0, 0.4, false), (10.0, 85.0, 2.0, false)]
         {
@@ -431,20 +499,24 @@ mod tests {
             let mut cam = Camera::orbit(scene.center(), scene.radius(), az, el, zoom, p);
             cam.target += DVec3::new(0.3, -0.2, 0.1) * scene.radius();
             let pixels = cam.pixels(w, h);
-            let [x0, y0, x1, y1] = footprint(&scene, &pixels, w, h);
-            for y in 0..h {
+            let spans = footprint(&scene, &pixels, w, h);
+            for (y, &[x0, x1]) in spans.iter().enumerate() {
                 for x in 0..w {
-                    if (x0..x1).contains(&x) && (y0..y1).contains(&y) {
+                    let hit = kernel.range(&pixels.ray(x, y)).is_some();
+                    if (x0..x1).contains(&x) {
+                        kept += 1;
+                        missed_inside += !hit as usize;
                         continue;
                     }
                     culled += 1;
-                    assert!(
-                        kernel.range(&pixels.ray(x, y)).is_none(),
-                        "pixel ({x}, {y}) outside {x0}..{x1} × {y0}..{y1} meets the box"
-                    );
+                    assert!(!hit, "pixel ({x}, {y}) outside its row's span {x0}..{x1} meets the box");
                 }
             }
         }
         assert!(culled > 1000, "the footprint culled only {culled} pixels");
+        // The spans follow the box's outline, not a rectangle around it: few rays in them miss
+        // (those within the rounding margin of the outline: 6 % here, 12 % with each row's span
+        // widened to the rectangle around them all).
+        assert!(missed_inside * 10 < kept, "{missed_inside} of {kept} rays in the spans miss the box");
     }
 }
