@@ -213,3 +213,36 @@ fn rays_that_terminate_at_once_share_evaluations() {
         }
     }
 }
+
+/// Short coherent segments, whose sub-samples the lanes prepare (opacity, correction and shaded
+/// colour of each, between neighbouring lanes), composite as the scalar path's segment loop does:
+/// a smooth semi-transparent blob, method `new` at the half-voxel step, colour by opacity, with and
+/// without early termination; and segments are really taken.
+#[test]
+fn prepared_segments_give_the_scalar_bytes() {
+    let dims = [26, 22, 24];
+    let mut op = Vec::with_capacity(dims.iter().product());
+    for z in 0..dims[2] {
+        for y in 0..dims[1] {
+            for x in 0..dims[0] {
+                let r = ((x as f64 - 12.5).powi(2) + (y as f64 - 10.0).powi(2) + (z as f64 - 11.0).powi(2)).sqrt();
+                let v = (1.0 - r / 10.0).max(0.0);
+                op.push((v * 0.35 * 65535.0) as u16);
+            }
+        }
+    }
+    let opacity = OpacityVolume::from_parts(
+        dims,
+        op,
+        VoxelColor::ByOpacity { semi: [0.85, 0.55, 0.35], opaque: [1.0, 0.97, 0.9] },
+    );
+    let coding = Coding::build(&opacity, Encoder::Taylor, 0.015);
+    let case = Case { opacity, coding, point_light: false, shininess: 20.0 };
+    let mut segments = 0;
+    for (ert, az, el, perspective) in [(1.0, 30.0, 20.0, true), (0.95, 200.0, -35.0, false), (0.5, 95.0, 60.0, true)] {
+        let base = RenderSettings { method: Method::New, early_termination: ert, ..RenderSettings::default() };
+        case.check(base, az, el, perspective).unwrap();
+        segments += case.render(base, az, el, perspective, (23, 19)).stats.segments;
+    }
+    assert!(segments > 500, "only {segments} coherent segments were taken");
+}

@@ -10,7 +10,9 @@
 
 use glam::{Vec3, Vec3A};
 
-use super::lanes::{self, Batch, Evaluated, HALF, LANES, LaneContext, LeapContext, LeapLanes, RayLine, Simd, WALKERS};
+use super::lanes::{
+    self, Batch, Evaluated, HALF, LANES, LaneContext, LeapContext, LeapLanes, RayLine, SEGMENT, Simd, WALKERS,
+};
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
 use crate::accel::intervals::{Interval, Method, Walker};
@@ -136,6 +138,19 @@ struct RayWalk<'a> {
     cap: usize,
     /// Whether no batch of this ray has been composited yet.
     fresh: bool,
+    /// Whether the lanes prepare the sub-samples of short segments ([`Kernel::prepare_segments`]).
+    prepare: bool,
+}
+
+/// The lane of a coherent segment's start whose sub-samples the lanes prepare
+/// ([`lanes::segments`]): a segment from a lane of the batch to the next lane, of at most
+/// [`SEGMENT`] sub-samples.
+#[inline(always)]
+fn prepared(s0: Slot, s1: u8, n: i64) -> Option<u8> {
+    match s0 {
+        Slot::Fresh(i) | Slot::Reused(i) if s1 == i + 1 && n <= SEGMENT as i64 => Some(i),
+        _ => None,
+    }
 }
 
 /// Lanes of the first batch of each ray in a band's first group. Later groups of the band take
@@ -230,6 +245,11 @@ impl RayWalk<'_> {
             Interval::Coherent { end } => {
                 let s0 = start(batch, self.last_end);
                 let s1 = batch.push(end) as u8;
+                if self.prepare
+                    && let Some(i) = prepared(s0, s1, end - k)
+                {
+                    batch.mark_segment(i as usize, (end - k) as i32);
+                }
                 events.push(Event::Segment { s0, s1, n: end - k });
                 self.last_end = Some((end, Slot::Fresh(s1)));
                 self.k = end;
@@ -344,6 +364,10 @@ pub struct Kernel<'a> {
     /// colour), with the correction's exponent ½ (`Some(true)`) or 1: where the lanes compute the
     /// correction exactly.
     weigh: Option<bool>,
+    /// The lanes also prepare the sub-samples of short coherent segments between neighbouring
+    /// lanes ([`lanes::segments`]), with this colour by opacity (semi, opaque − semi): method `new`,
+    /// segments composited by loop, weighed lanes, colour by opacity.
+    seg_tint: Option<([f32; 3], [f32; 3])>,
 }
 
 impl<'a> Kernel<'a> {
@@ -399,6 +423,10 @@ impl<'a> Kernel<'a> {
             weigh: match (&lanes, correction.exponent) {
                 (Some(_), 0.5) => Some(true),
                 (Some(_), 1.0) => Some(false),
+                _ => None,
+            },
+            seg_tint: match (&lanes, correction.exponent) {
+                (Some(ctx), 0.5 | 1.0) if s.segments == SegmentMode::Loop && s.method == Method::New => ctx.tint,
                 _ => None,
             },
             lanes,
@@ -647,7 +675,39 @@ impl<'a> Kernel<'a> {
             run_end: k0,
             cap: LANES,
             fresh: true,
+            prepare: self.seg_tint.is_some(),
         })
+    }
+
+    /// Prepares in the lanes the sub-samples of the short coherent segments the walk marked in
+    /// `batch` ([`Batch::mark_segment`]), where the kernel does.
+    #[inline]
+    fn prepare_segments(&self, batch: &Batch, out: &mut Evaluated) {
+        if let (Some(tint), Some(half), true) = (&self.seg_tint, self.weigh, batch.any_segment) {
+            lanes::segments(self.simd, half, tint, &batch.segments, out);
+        }
+    }
+
+    /// Composites a coherent segment whose sub-samples the lanes prepared from lane `i` of `out`
+    /// (as [`Kernel::composite_segment`] would); returns whether the ray is terminated.
+    #[inline(always)]
+    fn composite_prepared(&self, acc: &mut Accumulator, out: &Evaluated, i: usize, n: i64) -> bool {
+        if out.alpha[i] <= 0.0 && out.alpha[i + 1] <= 0.0 {
+            return false;
+        }
+        let mut local = *acc;
+        for j in 0..n as usize {
+            if out.seg_alpha[j][i] > 0.0 {
+                let shaded = &out.seg_shaded[j];
+                local.add_shaded(out.seg_weight[j][i], Vec3A::new(shaded[0][i], shaded[1][i], shaded[2][i]));
+                if self.terminated(&local) {
+                    *acc = local;
+                    return true;
+                }
+            }
+        }
+        *acc = local;
+        false
     }
 
     /// Composites the batch `walk` planned, from `out`, whose lanes start at `off` (its events count
@@ -697,10 +757,17 @@ impl<'a> Kernel<'a> {
                     self.composite_run(&mut walk.acc, out, from as usize + off..to as usize + off, stats)
                 }
                 Event::Segment { s0, s1, n } => {
-                    let (a, b) = (take(s0, stats), take(Slot::Fresh(s1), stats));
                     stats.segments += 1;
                     stats.composited += n as u64;
-                    self.composite_segment(&mut walk.acc, &a, &b, n)
+                    if let Some(i) = prepared(s0, s1, n).filter(|_| walk.prepare) {
+                        let i = i as usize + off;
+                        count(s0, out.alpha[i], stats);
+                        count(Slot::Fresh(s1), out.alpha[i + 1], stats);
+                        self.composite_prepared(&mut walk.acc, out, i, n)
+                    } else {
+                        let (a, b) = (take(s0, stats), take(Slot::Fresh(s1), stats));
+                        self.composite_segment(&mut walk.acc, &a, &b, n)
+                    }
                 }
             };
             if done {
@@ -998,6 +1065,7 @@ impl<'a> Kernel<'a> {
                 };
                 self.evaluate(&scratch[batch.0].batch, out);
                 let rays = [Some((batch.0, 0)), batch.1.map(|h| (h, HALF))];
+                self.prepare_segments(&scratch[batch.0].batch, out);
                 for (r, off) in rays.into_iter().flatten() {
                     if let Some(done) =
                         self.finish_batch(&mut walks[r], &scratch[r].events, out, off, stats, &mut pixels[r])
@@ -1008,6 +1076,7 @@ impl<'a> Kernel<'a> {
             }
             if let Some(g) = waiting {
                 self.evaluate(&scratch[g].batch, out);
+                self.prepare_segments(&scratch[g].batch, out);
                 if let Some(done) = self.finish_batch(&mut walks[g], &scratch[g].events, out, 0, stats, &mut pixels[g])
                 {
                     firsts[!done as usize] += 1;

@@ -2,7 +2,10 @@
 
 use std::arch::x86_64::*;
 
-use super::{Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes, weigh_lanes};
+use super::{
+    Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes, segment_lanes,
+    weigh_lanes,
+};
 
 /// AVX2 vectors of 8 lanes; masks are all-ones float lanes.
 pub(super) struct Avx2;
@@ -257,5 +260,18 @@ pub(super) unsafe fn weigh(half: bool, out: &mut Evaluated) {
     for at in (0..super::LANES).step_by(Avx2::N) {
         // SAFETY: the instruction set is enabled here.
         unsafe { weigh_lanes::<Avx2>(half, out, at) };
+    }
+}
+
+/// [`super::segments`].
+///
+/// # Safety
+/// The CPU has AVX2.
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn segments(half: bool, tint: &([f32; 3], [f32; 3]), n: &[i32; super::LANES], out: &mut Evaluated) {
+    let next = super::neighbours(out);
+    for at in (0..super::LANES).step_by(Avx2::N) {
+        // SAFETY: the instruction set is enabled here.
+        unsafe { segment_lanes::<Avx2>(half, tint, n, &next, out, at) };
     }
 }

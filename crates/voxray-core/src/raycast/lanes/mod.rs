@@ -113,11 +113,22 @@ pub(crate) struct Batch {
     pub split: usize,
     /// Each lane's sample index, as `f32` (the value `RayLine::at` multiplies by the step).
     pub k: [f32; LANES],
+    /// Sub-samples of the short coherent segment from each lane to the next that [`segments`]
+    /// prepares (0: none), and whether there is one.
+    pub segments: [i32; LANES],
+    pub any_segment: bool,
 }
 
 impl Default for Batch {
     fn default() -> Self {
-        Batch { n: 0, lines: [RayLine::default(); 2], split: LANES, k: [0.0; LANES] }
+        Batch {
+            n: 0,
+            lines: [RayLine::default(); 2],
+            split: LANES,
+            k: [0.0; LANES],
+            segments: [0; LANES],
+            any_segment: false,
+        }
     }
 }
 
@@ -137,6 +148,17 @@ impl Batch {
         self.n = 0;
         self.lines = [line; 2];
         self.split = LANES;
+        if self.any_segment {
+            self.segments = [0; LANES];
+            self.any_segment = false;
+        }
+    }
+
+    /// Marks a short coherent segment of `n` sub-samples from lane `i` to lane `i + 1`.
+    #[inline]
+    pub fn mark_segment(&mut self, i: usize, n: i32) {
+        self.segments[i] = n;
+        self.any_segment = true;
     }
 
     /// The line lane `i` lies on.
@@ -157,6 +179,10 @@ impl Batch {
     pub fn pair(&mut self, other: &Batch) {
         debug_assert!(self.n <= HALF && other.n <= HALF && self.split == LANES);
         self.k[HALF..HALF + other.n].copy_from_slice(&other.k[..other.n]);
+        if other.any_segment {
+            self.segments[HALF..].copy_from_slice(&other.segments[..HALF]);
+            self.any_segment = true;
+        }
         self.lines[1] = other.lines[0];
         self.split = HALF;
         self.n = HALF + other.n;
@@ -205,7 +231,17 @@ pub(crate) struct Evaluated {
     /// `diffuse·color + specular` (meaningless where the opacity is 0).
     pub weight: [f32; LANES],
     pub shaded: [[f32; LANES]; 3],
+    /// Where [`segments`] ran: for a coherent segment from lane `i` to lane `i + 1` of at most
+    /// [`SEGMENT`] sub-samples, sub-sample `j`'s interpolated opacity, its weight (corrected
+    /// opacity) and shaded colour at `[j][i]`.
+    pub seg_alpha: [[f32; LANES]; SEGMENT],
+    pub seg_weight: [[f32; LANES]; SEGMENT],
+    pub seg_shaded: [[[f32; LANES]; 3]; SEGMENT],
 }
+
+/// Sub-samples of the coherent segments [`segments`] prepares (longer ones are composited one by
+/// one): E's coherent lengths are nearly all two sub-samples.
+pub(crate) const SEGMENT: usize = 4;
 
 /// The read-only inputs of the lanes: the opacity volume, the gradient's scene transform and the
 /// lighting, prepared by the kernel.
@@ -294,6 +330,99 @@ pub(crate) unsafe fn weigh_lanes<L: Lanes>(half: bool, out: &mut Evaluated, at: 
         let s = L::load(&out.specular[c], at);
         L::store(L::add(L::mul(d, m), s), &mut out.shaded[c], at);
     }
+}
+
+/// Prepares the sub-samples of the coherent segments between neighbouring lanes of `out`, as
+/// `Kernel::composite_segment` composites them: `n[i]` sub-samples (1 ..= [`SEGMENT`]) of the
+/// segment from lane `i` to lane `i + 1` (0: none from lane `i`), colour by opacity (`tint`: semi,
+/// opaque − semi), the correction exact (`half`: exponent ½, else 1). Each lane's opacity,
+/// shading and weights must be in `out` ([`evaluate`], [`weigh`]). Returns false, computing
+/// nothing, when the path is not compiled in.
+pub(crate) fn segments(
+    simd: Simd,
+    half: bool,
+    tint: &([f32; 3], [f32; 3]),
+    n: &[i32; LANES],
+    out: &mut Evaluated,
+) -> bool {
+    match simd {
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2 => {
+            // SAFETY: `simd` was resolved against the running CPU's features.
+            unsafe { avx2::segments(half, tint, n, out) };
+            true
+        }
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => {
+            // SAFETY: as above.
+            unsafe { avx512::segments(half, tint, n, out) };
+            true
+        }
+        _ => false,
+    }
+}
+
+/// Each lane's upper neighbour in `out` (lane `i + 1` at `i`; the last lane has none, since a
+/// segment's far end is a lane of the batch): opacity, diffuse and specular, for [`segment_lanes`].
+pub(crate) fn neighbours(out: &Evaluated) -> [[f32; LANES]; 7] {
+    let mut next = [[0.0f32; LANES]; 7];
+    let up = |next: &mut [f32; LANES], v: &[f32; LANES]| next[..LANES - 1].copy_from_slice(&v[1..]);
+    up(&mut next[0], &out.alpha);
+    for c in 0..3 {
+        up(&mut next[1 + c], &out.diffuse[c]);
+        up(&mut next[4 + c], &out.specular[c]);
+    }
+    next
+}
+
+/// [`segments`] for lanes `at .. at + L::N`; `next` holds each lane's neighbour above (lane
+/// `i + 1` at `i`): opacity, diffuse and specular.
+///
+/// # Safety
+/// Runs with `L`'s instruction set.
+#[inline(always)]
+pub(crate) unsafe fn segment_lanes<L: Lanes>(
+    half: bool,
+    (semi, span): &([f32; 3], [f32; 3]),
+    n: &[i32; LANES],
+    next: &[[f32; LANES]; 7],
+    out: &mut Evaluated,
+    at: usize,
+) {
+    let (zero, one) = (L::splat(0.0), L::splat(1.0));
+    let count = L::iload(n, at);
+    let (a0, a1) = (L::load(&out.alpha, at), L::load(&next[0], at));
+    let (lit0, lit1) = (L::gt(a0, zero), L::gt(a1, zero));
+    // `composite_segment`'s shading: the ends' mean where both are lit, else the lit one's.
+    let both = L::and(lit0, lit1);
+    let only0 = L::and_not(lit0, lit1);
+    let mut d = [zero; 3];
+    let mut sp = [zero; 3];
+    for c in 0..3 {
+        d[c] = mean_or_lit::<L>(both, only0, L::load(&out.diffuse[c], at), L::load(&next[1 + c], at));
+        sp[c] = mean_or_lit::<L>(both, only0, L::load(&out.specular[c], at), L::load(&next[4 + c], at));
+    }
+    // Lanes without a segment divide by 1; what they compute is never read.
+    let none = L::ilt(count, L::isplat(1));
+    let inv = L::div(one, L::to_float(L::iselect(none, L::isplat(1), count)));
+    let rise = L::sub(a1, a0);
+    for j in 0..SEGMENT {
+        let alpha = L::add(a0, L::mul(rise, L::mul(L::splat(j as f32), inv)));
+        let corrected = if half { L::sub(one, L::sqrt(L::sub(one, alpha))) } else { alpha };
+        L::store(alpha, &mut out.seg_alpha[j], at);
+        L::store(L::select(L::gt(one, alpha), corrected, one), &mut out.seg_weight[j], at);
+        for c in 0..3 {
+            let material = L::add(L::splat(semi[c]), L::mul(L::splat(span[c]), alpha));
+            L::store(L::add(L::mul(d[c], material), sp[c]), &mut out.seg_shaded[j][c], at);
+        }
+    }
+}
+
+/// `(e + f) / 2` in the lanes of `both`, `e` in those of `only_e`, `f` elsewhere. (A function, not
+/// a closure: closures are not inlined into the `#[target_feature]` caller.)
+#[inline(always)]
+fn mean_or_lit<L: Lanes>(both: L::M, only_e: L::M, e: L::F, f: L::F) -> L::F {
+    L::select(both, L::mul(L::add(e, f), L::splat(0.5)), L::select(only_e, e, f))
 }
 
 /// The resampling work alone (the bound of `voxray bench --bound`): opacity and, where it is
