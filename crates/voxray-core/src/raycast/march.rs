@@ -154,9 +154,10 @@ fn prepared(s0: Slot, s1: u8, n: i64) -> Option<u8> {
 }
 
 /// Lanes of the first batch of each ray in a band's first group. Later groups of the band take
-/// [`HALF`] where most rays of the group before (to the left) finished in their first batch (opaque material:
-/// they terminate within a few samples), since two batches of at most `HALF` lanes are evaluated
-/// together; [`LANES`] otherwise (semi-transparent material, where a half batch only adds a round).
+/// [`HALF`] where most rays of the group before (to the left) finished in their first batch
+/// (opaque material: they terminate within a few samples), since two batches of at most `HALF`
+/// lanes are evaluated together; [`LANES`] otherwise (semi-transparent material, where a half
+/// batch only adds a round).
 const FIRST_BATCH: usize = LANES;
 
 /// The compositing steps of one batch, in ray order. Every event but a reused or carried start
