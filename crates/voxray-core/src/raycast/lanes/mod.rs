@@ -818,8 +818,9 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
 
     // Gradient, as `Sampler::gradient_interior`, on interior cells; other lanes read a safe
     // interior cell and are discarded. Every read below lies within one voxel below and two above
-    // an interior cell, so inside the volume.
-    let gmask = L::and(inside, lit);
+    // an interior cell, so inside the volume. The reads do not wait for the opacity: unlit lanes
+    // read too (their gradient is discarded), so the gathers issue alongside the corners'.
+    let gmask = L::and(inside, active);
     let safe = L::iadd(L::iadd(L::isplat(1), sy), sz);
     let b = L::iselect(gmask, base, safe);
     let (fx, fy, fz) = (f[0], f[1], f[2]);
