@@ -138,8 +138,6 @@ struct RayWalk<'a> {
     cap: usize,
     /// Whether no batch of this ray has been composited yet.
     fresh: bool,
-    /// Whether the lanes prepare the sub-samples of short segments ([`Kernel::prepare_segments`]).
-    prepare: bool,
 }
 
 /// The lane of a coherent segment's start whose sub-samples the lanes prepare
@@ -246,9 +244,8 @@ impl RayWalk<'_> {
             Interval::Coherent { end } => {
                 let s0 = start(batch, self.last_end);
                 let s1 = batch.push(end) as u8;
-                if self.prepare
-                    && let Some(i) = prepared(s0, s1, end - k)
-                {
+                // Marked for the lanes, which prepare it where the kernel has them do so.
+                if let Some(i) = prepared(s0, s1, end - k) {
                     batch.mark_segment(i as usize, (end - k) as i32);
                 }
                 events.push(Event::Segment { s0, s1, n: end - k });
@@ -602,7 +599,9 @@ impl<'a> Kernel<'a> {
     }
 
     /// Fills `out` with the samples at `batch`'s positions, each seen along its line: in SIMD lanes
-    /// where the kernel has them (per-voxel colours scalar); all scalar otherwise.
+    /// where the kernel has them (per-voxel colours scalar), with their compositing weights and the
+    /// sub-samples of the short segments the walk marked where the kernel prepares them; all scalar
+    /// otherwise.
     fn evaluate(&self, batch: &Batch, out: &mut Evaluated) {
         let at = |i: usize| batch.at(i);
         if let Some(ctx) = &self.lanes
@@ -621,6 +620,7 @@ impl<'a> Kernel<'a> {
             if let Some(half) = self.weigh {
                 lanes::weigh(self.simd, half, out);
             }
+            self.prepare_segments(batch, out);
             return;
         }
         debug_assert!(self.weigh.is_none(), "weighing needs the lanes");
@@ -676,7 +676,6 @@ impl<'a> Kernel<'a> {
             run_end: k0,
             cap: LANES,
             fresh: true,
-            prepare: self.seg_tint.is_some(),
         })
     }
 
@@ -698,13 +697,9 @@ impl<'a> Kernel<'a> {
         }
         let mut local = *acc;
         for j in 0..n as usize {
-            if out.seg_alpha[j][i] > 0.0 {
-                let shaded = &out.seg_shaded[j];
-                local.add_shaded(out.seg_weight[j][i], Vec3A::new(shaded[0][i], shaded[1][i], shaded[2][i]));
-                if self.terminated(&local) {
-                    *acc = local;
-                    return true;
-                }
+            if out.seg_alpha[j][i] > 0.0 && self.add_weighed(&mut local, &out.seg_weight[j], &out.seg_shaded[j], i) {
+                *acc = local;
+                return true;
             }
         }
         *acc = local;
@@ -746,7 +741,7 @@ impl<'a> Kernel<'a> {
                         Slot::Fresh(i) | Slot::Reused(i) if self.weigh.is_some() => {
                             let i = i as usize + off;
                             count(slot, out.alpha[i], stats);
-                            out.alpha[i] > 0.0 && self.add_weighed(&mut walk.acc, out, i)
+                            out.alpha[i] > 0.0 && self.add_weighed(&mut walk.acc, &out.weight, &out.shaded, i)
                         }
                         _ => {
                             let s = take(slot, stats);
@@ -760,7 +755,7 @@ impl<'a> Kernel<'a> {
                 Event::Segment { s0, s1, n } => {
                     stats.segments += 1;
                     stats.composited += n as u64;
-                    if let Some(i) = prepared(s0, s1, n).filter(|_| walk.prepare) {
+                    if let Some(i) = prepared(s0, s1, n).filter(|_| self.seg_tint.is_some()) {
                         let i = i as usize + off;
                         count(s0, out.alpha[i], stats);
                         count(Slot::Fresh(s1), out.alpha[i + 1], stats);
@@ -807,11 +802,12 @@ impl<'a> Kernel<'a> {
         first.then_some(finished)
     }
 
-    /// Composites lane `i` of `out`, which the lanes weighed (opacity corrected, colour shaded);
-    /// returns whether the ray is terminated.
+    /// Composites lane `i` of a point the lanes weighed (its corrected opacity `weight` and shaded
+    /// colour `shaded`: a sample, or a prepared segment's sub-sample); returns whether the ray is
+    /// terminated.
     #[inline(always)]
-    fn add_weighed(&self, acc: &mut Accumulator, out: &Evaluated, i: usize) -> bool {
-        acc.add_shaded(out.weight[i], Vec3A::new(out.shaded[0][i], out.shaded[1][i], out.shaded[2][i]));
+    fn add_weighed(&self, acc: &mut Accumulator, weight: &[f32; LANES], shaded: &[[f32; LANES]; 3], i: usize) -> bool {
+        acc.add_shaded(weight[i], Vec3A::new(shaded[0][i], shaded[1][i], shaded[2][i]));
         self.terminated(acc)
     }
 
@@ -832,7 +828,7 @@ impl<'a> Kernel<'a> {
             if alpha > 0.0 {
                 lit += 1;
                 done = match self.weigh {
-                    Some(_) => self.add_weighed(acc, out, i),
+                    Some(_) => self.add_weighed(acc, &out.weight, &out.shaded, i),
                     None => {
                         let s = Sample::get(out, i);
                         self.composite(acc, s.alpha, &s.shading, s.color)
@@ -1066,7 +1062,6 @@ impl<'a> Kernel<'a> {
                 };
                 self.evaluate(&scratch[batch.0].batch, out);
                 let rays = [Some((batch.0, 0)), batch.1.map(|h| (h, HALF))];
-                self.prepare_segments(&scratch[batch.0].batch, out);
                 for (r, off) in rays.into_iter().flatten() {
                     if let Some(done) =
                         self.finish_batch(&mut walks[r], &scratch[r].events, out, off, stats, &mut pixels[r])
@@ -1077,7 +1072,6 @@ impl<'a> Kernel<'a> {
             }
             if let Some(g) = waiting {
                 self.evaluate(&scratch[g].batch, out);
-                self.prepare_segments(&scratch[g].batch, out);
                 if let Some(done) = self.finish_batch(&mut walks[g], &scratch[g].events, out, 0, stats, &mut pixels[g])
                 {
                     firsts[!done as usize] += 1;

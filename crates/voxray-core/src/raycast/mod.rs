@@ -292,8 +292,8 @@ fn footprint(scene: &Scene, pixels: &PixelRays, width: usize, height: usize) -> 
                     take(a[0]);
                 }
                 let b = hull[(i + 1) % hull.len()];
+                let (ya, yb) = (a[1].min(b[1]), a[1].max(b[1]));
                 for edge in [lo, hi] {
-                    let (ya, yb) = (a[1].min(b[1]), a[1].max(b[1]));
                     if ya < edge && edge < yb {
                         take(a[0] + (b[0] - a[0]) * (edge - a[1]) / (b[1] - a[1]));
                     }
@@ -378,9 +378,6 @@ fn cast_band(
     px: &mut [[f32; 4]],
     stats: &mut Stats,
 ) {
-    // Every pixel counts as a ray cast: `begin` counts those in the spans again.
-    let inside: usize = spans.iter().map(|[a, b]| b.saturating_sub(*a)).sum();
-    stats.rays -= inside as u64;
     let rows = || spans.iter().enumerate().filter(|(_, [a, b])| a < b).map(|(r, &s)| (y0 + r, s));
     if kernel.simd() == Simd::Scalar {
         for (y, [a, b]) in rows() {
@@ -411,9 +408,10 @@ fn cast_band(
                 let mut at = 0;
                 for (y, span) in rows() {
                     let xs = cut(span);
-                    let n = xs.len();
-                    px[(y - y0) * width + xs.start.min(xs.end)..][..n].copy_from_slice(&out[at..at + n]);
-                    at += n;
+                    if !xs.is_empty() {
+                        px[(y - y0) * width + xs.start..][..xs.len()].copy_from_slice(&out[at..at + xs.len()]);
+                        at += xs.len();
+                    }
                 }
             }
             x = end;
@@ -446,8 +444,10 @@ pub fn render_with_progress(
         .enumerate()
         .map(|(band, px)| {
             let (y0, y1) = (band * GROUP_ROWS, (band * GROUP_ROWS + GROUP_ROWS).min(height));
-            let mut stats = Stats { rays: px.len() as u64, ..Stats::default() };
+            let mut stats = Stats::default();
             cast_band(&kernel, &pixels, &spans[y0..y1], y0, width, px, &mut stats);
+            // Every pixel is a ray cast (`begin` counted those in the spans).
+            stats.rays = px.len() as u64;
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, bands);
             stats
         })

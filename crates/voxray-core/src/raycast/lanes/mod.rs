@@ -335,9 +335,9 @@ pub(crate) unsafe fn weigh_lanes<L: Lanes>(half: bool, out: &mut Evaluated, at: 
 /// Prepares the sub-samples of the coherent segments between neighbouring lanes of `out`, as
 /// `Kernel::composite_segment` composites them: `n[i]` sub-samples (1 ..= [`SEGMENT`]) of the
 /// segment from lane `i` to lane `i + 1` (0: none from lane `i`), colour by opacity (`tint`: semi,
-/// opaque − semi), the correction exact (`half`: exponent ½, else 1). Each lane's opacity,
-/// shading and weights must be in `out` ([`evaluate`], [`weigh`]). Returns false, computing
-/// nothing, when the path is not compiled in.
+/// opaque − semi), the correction exact (`half`: exponent ½, else 1). Each lane's opacity and
+/// shading must be in `out` ([`evaluate`]). Returns false, computing nothing, when the path is not
+/// compiled in.
 pub(crate) fn segments(
     simd: Simd,
     half: bool,
