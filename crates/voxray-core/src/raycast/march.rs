@@ -1096,25 +1096,15 @@ impl<'a> Kernel<'a> {
     pub(crate) fn resample_ray(&self, ray: &Ray, scratch: &mut Scratch) -> (u64, f32) {
         let Some((k0, k1, line)) = self.locate(ray) else { return (0, 0.0) };
         let mut sum = 0.0f32;
-        if let Some(ctx) = &self.lanes {
+        if self.lanes.is_some() {
             let mut k = k0;
-            scratch.batch.start(line);
             while k <= k1 {
-                let batch = &mut scratch.batch;
-                batch.n = 0;
-                while k <= k1 && batch.n < LANES {
-                    batch.push(k);
+                scratch.batch.start(line);
+                while k <= k1 && scratch.batch.n < LANES {
+                    scratch.batch.push(k);
                     k += 1;
                 }
-                if lanes::resample(self.simd, ctx, &scratch.batch, &mut scratch.out) {
-                    for i in 0..scratch.batch.n {
-                        sum += scratch.out.alpha[i] + scratch.out.diffuse[0][i];
-                    }
-                    continue;
-                }
-                for i in 0..scratch.batch.n {
-                    sum += self.resample_point(scratch.batch.at(i).0);
-                }
+                sum += self.resample_batch(scratch);
             }
             return ((k1 - k0 + 1) as u64, sum);
         }
@@ -1122,6 +1112,53 @@ impl<'a> Kernel<'a> {
             sum += self.resample_point(line.at(k).0);
         }
         ((k1 - k0 + 1) as u64, sum)
+    }
+
+    /// [`Kernel::resample_ray`] for up to [`GROUP`] rays walked as [`Kernel::cast_group`] walks the
+    /// reference method's: in rounds of [`LANES`] consecutive samples of each ray in turn, so that
+    /// the group's reads meet the caches as its casts do.
+    pub(crate) fn resample_group(&self, rays: &[Ray], scratch: &mut Scratch) -> (u64, f32) {
+        debug_assert!(rays.len() <= GROUP);
+        let mut walks: [Option<(i64, i64, RayLine)>; GROUP] = [None; GROUP];
+        let (mut samples, mut sum) = (0u64, 0.0f32);
+        for (w, ray) in walks.iter_mut().zip(rays) {
+            *w = self.locate(ray);
+        }
+        let mut left = true;
+        while left {
+            left = false;
+            for w in walks.iter_mut() {
+                let Some((k, k1, line)) = w.as_mut() else { continue };
+                scratch.batch.start(*line);
+                while *k <= *k1 && scratch.batch.n < LANES {
+                    scratch.batch.push(*k);
+                    *k += 1;
+                }
+                samples += scratch.batch.n as u64;
+                sum += self.resample_batch(scratch);
+                if *k > *k1 {
+                    *w = None;
+                } else {
+                    left = true;
+                }
+            }
+        }
+        (samples, sum)
+    }
+
+    /// The resampling work of the samples in `scratch`'s batch (at least one): in the lanes where
+    /// the kernel has them, scalar otherwise. Returns a checksum: from the lanes, their last
+    /// sample's values only (the lanes' call cannot be elided, and a sum over every lane would add
+    /// a chain of dependent additions the kernel does not have).
+    fn resample_batch(&self, scratch: &mut Scratch) -> f32 {
+        let Scratch { batch, out } = scratch;
+        if let Some(ctx) = &self.lanes
+            && lanes::resample(self.simd, ctx, batch, out)
+        {
+            let last = batch.n - 1;
+            return out.alpha[last] + out.diffuse[0][last];
+        }
+        (0..batch.n).map(|i| self.resample_point(batch.at(i).0)).sum()
     }
 
     /// The resampling work of one sample, scalar: opacity and, where it is non-zero, the gradient.

@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::accel::Coding;
 pub use crate::accel::intervals::Method;
-use crate::camera::{Camera, PixelRays, Placement};
+use crate::camera::{Camera, PixelRays, Placement, Ray};
 use crate::image::{Image, luminance};
 use crate::shade::{Light, Material, Shader};
 use crate::transfer::OpacityVolume;
@@ -334,27 +334,29 @@ pub fn render(scene: &Scene, camera: &Camera, width: usize, height: usize) -> Fr
 
 /// The bound a render cannot beat: the same rays and sample positions as the reference method,
 /// doing only the voxel reads and interpolation a sample needs (the 8-voxel trilinear gather and,
-/// where opacity is non-zero, the gradient taps), in the same tiles and threads, and in the SIMD
-/// lanes the scene's settings choose (16 consecutive samples of a ray at a time). Returns
-/// (samples, milliseconds).
+/// where opacity is non-zero, the gradient taps), in the render's order — the same footprint,
+/// bands, groups and threads, a group's rays in rounds of 16 consecutive samples each, as
+/// [`render`] walks the reference method — and in the SIMD lanes the scene's settings choose (one
+/// ray at a time on the scalar path, as it renders). Returns (samples, milliseconds).
 pub fn resample_bound(scene: &Scene, camera: &Camera, width: usize, height: usize) -> (u64, f64) {
     let start = Instant::now();
     let kernel = march::Kernel::new(scene);
     let pixels = camera.pixels(width, height);
-    let tiles_x = width.div_ceil(TILE);
-    let total = tiles_x * height.div_ceil(TILE);
-    let (samples, sum) = (0..total)
+    let spans = footprint(scene, &pixels, width, height);
+    let (samples, sum) = (0..height.div_ceil(GROUP_ROWS))
         .into_par_iter()
-        .map_init(march::Scratch::default, |scratch, t| {
-            let (x0, y0) = ((t % tiles_x) * TILE, (t / tiles_x) * TILE);
+        .map_init(march::Scratch::default, |scratch, band| {
+            let (y0, y1) = (band * GROUP_ROWS, (band * GROUP_ROWS + GROUP_ROWS).min(height));
             let (mut n, mut sum) = (0u64, 0.0f32);
-            for y in y0..(y0 + TILE).min(height) {
-                for x in x0..(x0 + TILE).min(width) {
-                    let (k, s) = kernel.resample_ray(&pixels.ray(x, y), scratch);
-                    n += k;
-                    sum += s;
-                }
-            }
+            band_groups(&pixels, &spans[y0..y1], y0, |rays, _| {
+                let (k, s) = if kernel.simd() == Simd::Scalar {
+                    rays.iter().map(|r| kernel.resample_ray(r, scratch)).fold((0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1))
+                } else {
+                    kernel.resample_group(rays, scratch)
+                };
+                n += k;
+                sum += s;
+            });
             (n, sum)
         })
         .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
@@ -387,36 +389,52 @@ fn cast_band(
         }
         return;
     }
+    SCRATCH.with_borrow_mut(|scratch| {
+        scratch.start_band();
+        let mut out = [[0.0f32; 4]; march::GROUP];
+        band_groups(pixels, spans, y0, |rays, cuts| {
+            kernel.cast_group(rays, stats, scratch, &mut out[..rays.len()]);
+            let mut at = 0;
+            for (y, xs) in cuts {
+                px[(y - y0) * width + xs.start..][..xs.len()].copy_from_slice(&out[at..at + xs.len()]);
+                at += xs.len();
+            }
+        });
+    });
+}
+
+/// The groups of rays of the band of rows from `y0` (each row at the columns of its span): the
+/// band's rows at one `TILE`-wide range of columns, left to right. Calls `each(rays, cuts)` with
+/// a group's rays, row after row, and each of its rows with the columns it has in the group.
+fn band_groups(
+    pixels: &PixelRays,
+    spans: &[[usize; 2]],
+    y0: usize,
+    mut each: impl FnMut(&[Ray], &[(usize, std::ops::Range<usize>)]),
+) {
+    let rows = || spans.iter().enumerate().filter(|(_, [a, b])| a < b).map(|(r, &s)| (y0 + r, s));
     let (Some(first), Some(last)) = (rows().map(|(_, [a, _])| a).min(), rows().map(|(_, [_, b])| b).max()) else {
         return;
     };
-    SCRATCH.with_borrow_mut(|scratch| {
-        scratch.start_band();
-        let mut rays = Vec::with_capacity(march::GROUP);
-        let mut out = [[0.0f32; 4]; march::GROUP];
-        // A group: the band's rows at one tile's columns, each row inside its span.
-        let mut x = first;
-        while x < last {
-            let end = (x - x % TILE + TILE).min(last);
-            let cut = |[a, b]: [usize; 2]| a.max(x)..b.min(end);
-            rays.clear();
-            for (y, span) in rows() {
-                rays.extend(cut(span).map(|x| pixels.ray(x, y)));
+    let mut rays = Vec::with_capacity(march::GROUP);
+    let mut cuts = Vec::with_capacity(GROUP_ROWS);
+    let mut x = first;
+    while x < last {
+        let end = (x - x % TILE + TILE).min(last);
+        rays.clear();
+        cuts.clear();
+        for (y, [a, b]) in rows() {
+            let xs = a.max(x)..b.min(end);
+            if !xs.is_empty() {
+                rays.extend(xs.clone().map(|x| pixels.ray(x, y)));
+                cuts.push((y, xs));
             }
-            if !rays.is_empty() {
-                kernel.cast_group(&rays, stats, scratch, &mut out[..rays.len()]);
-                let mut at = 0;
-                for (y, span) in rows() {
-                    let xs = cut(span);
-                    if !xs.is_empty() {
-                        px[(y - y0) * width + xs.start..][..xs.len()].copy_from_slice(&out[at..at + xs.len()]);
-                        at += xs.len();
-                    }
-                }
-            }
-            x = end;
         }
-    });
+        if !rays.is_empty() {
+            each(&rays, &cuts);
+        }
+        x = end;
+    }
 }
 
 /// [`render`], calling `progress(bands_done, bands_total)` as bands of rows finish (from any thread).
@@ -518,5 +536,40 @@ mod tests {
         // (those within the rounding margin of the outline: 6 % here, 12 % with each row's span
         // widened to the rectangle around them all).
         assert!(missed_inside * 10 < kept, "{missed_inside} of {kept} rays in the spans miss the box");
+    }
+
+    /// The resampling bound takes exactly the reference method's samples (no early termination),
+    /// on every SIMD path: the same rays, bands and groups, each ray's samples all taken once.
+    #[test]
+    fn the_bound_resamples_the_reference_samples() {
+        let dims = [23, 17, 29];
+        let n: usize = dims.iter().product();
+        // Some voxels empty, so that some batches have no lit lane.
+        let op: Vec<u16> = (0..n).map(|i| if i % 7 < 3 { 0 } else { (i * 977 % 60000) as u16 }).collect();
+        let o = OpacityVolume::from_parts(
+            dims,
+            op,
+            crate::transfer::VoxelColor::ByOpacity { semi: [0.2, 0.4, 0.6], opaque: [1.0; 3] },
+        );
+        let v = crate::Volume::from_scalars(dims, crate::Scalars::U8(vec![0; n])).unwrap();
+        let lights = [Light::Directional { towards: [0.3, 0.5, 0.8], color: [1.0; 3] }];
+        for simd in [Simd::Scalar, Simd::Avx2, Simd::Avx512] {
+            let settings =
+                RenderSettings { method: Method::Reference, early_termination: 1.0, simd, ..Default::default() };
+            let scene = Scene::new(&o, &v.geometry(), &Placement::default(), &lights, &Material::default(), settings);
+            let cam = Camera::orbit(
+                scene.center(),
+                scene.radius(),
+                40.0,
+                25.0,
+                1.3,
+                Projection::Perspective { fov_y_deg: 30.0 },
+            );
+            let (w, h) = (70, 45);
+            let frame = render(&scene, &cam, w, h);
+            let (samples, _) = resample_bound(&scene, &cam, w, h);
+            assert!(frame.stats.samples > 10_000, "{} samples", frame.stats.samples);
+            assert_eq!(samples, frame.stats.samples, "{}: the bound's samples", simd.name());
+        }
     }
 }
