@@ -1094,20 +1094,11 @@ impl<'a> Kernel<'a> {
     /// [`Kernel::resample_only`] with the kernel's lane path: 16 samples at a time in SIMD lanes
     /// where the kernel has them.
     pub(crate) fn resample_ray(&self, ray: &Ray, scratch: &mut Scratch) -> (u64, f32) {
+        if self.lanes.is_some() {
+            return self.resample_group(std::slice::from_ref(ray), scratch);
+        }
         let Some((k0, k1, line)) = self.locate(ray) else { return (0, 0.0) };
         let mut sum = 0.0f32;
-        if self.lanes.is_some() {
-            let mut k = k0;
-            while k <= k1 {
-                scratch.batch.start(line);
-                while k <= k1 && scratch.batch.n < LANES {
-                    scratch.batch.push(k);
-                    k += 1;
-                }
-                sum += self.resample_batch(scratch);
-            }
-            return ((k1 - k0 + 1) as u64, sum);
-        }
         for k in k0..=k1 {
             sum += self.resample_point(line.at(k).0);
         }

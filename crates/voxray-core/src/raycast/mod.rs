@@ -254,7 +254,7 @@ impl<'a> Scene<'a> {
     }
 }
 
-/// Columns of a group of rays (and edge of the bound's square tiles).
+/// Columns of a group of rays.
 const TILE: usize = 16;
 /// Rows of a band, cast together as groups of rays.
 const GROUP_ROWS: usize = march::GROUP / TILE;
@@ -380,9 +380,8 @@ fn cast_band(
     px: &mut [[f32; 4]],
     stats: &mut Stats,
 ) {
-    let rows = || spans.iter().enumerate().filter(|(_, [a, b])| a < b).map(|(r, &s)| (y0 + r, s));
     if kernel.simd() == Simd::Scalar {
-        for (y, [a, b]) in rows() {
+        for (y, [a, b]) in span_rows(spans, y0) {
             for x in a..b {
                 px[(y - y0) * width + x] = kernel.cast_one(&pixels.ray(x, y), stats);
             }
@@ -403,6 +402,11 @@ fn cast_band(
     });
 }
 
+/// The rows of the band from `y0` that have rays to cast, each with its span of columns.
+fn span_rows(spans: &[[usize; 2]], y0: usize) -> impl Iterator<Item = (usize, [usize; 2])> + '_ {
+    spans.iter().enumerate().filter(|(_, [a, b])| a < b).map(move |(r, &s)| (y0 + r, s))
+}
+
 /// The groups of rays of the band of rows from `y0` (each row at the columns of its span): the
 /// band's rows at one `TILE`-wide range of columns, left to right. Calls `each(rays, cuts)` with
 /// a group's rays, row after row, and each of its rows with the columns it has in the group.
@@ -412,7 +416,7 @@ fn band_groups(
     y0: usize,
     mut each: impl FnMut(&[Ray], &[(usize, std::ops::Range<usize>)]),
 ) {
-    let rows = || spans.iter().enumerate().filter(|(_, [a, b])| a < b).map(|(r, &s)| (y0 + r, s));
+    let rows = || span_rows(spans, y0);
     let (Some(first), Some(last)) = (rows().map(|(_, [a, _])| a).min(), rows().map(|(_, [_, b])| b).max()) else {
         return;
     };

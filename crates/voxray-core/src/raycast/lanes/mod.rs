@@ -320,16 +320,23 @@ pub(crate) fn weigh(simd: Simd, half: bool, out: &mut Evaluated) -> bool {
 /// Runs with `L`'s instruction set.
 #[inline(always)]
 pub(crate) unsafe fn weigh_lanes<L: Lanes>(half: bool, out: &mut Evaluated, at: usize) {
-    let one = L::splat(1.0);
     let alpha = L::load(&out.alpha, at);
-    let corrected = if half { L::sub(one, L::sqrt(L::sub(one, alpha))) } else { alpha };
-    L::store(L::select(L::gt(one, alpha), corrected, one), &mut out.weight, at);
+    L::store(corrected::<L>(half, alpha), &mut out.weight, at);
     for c in 0..3 {
         let d = L::load(&out.diffuse[c], at);
         let m = L::load(&out.color[c], at);
         let s = L::load(&out.specular[c], at);
         L::store(L::add(L::mul(d, m), s), &mut out.shaded[c], at);
     }
+}
+
+/// `OpacityCorrection::apply` in the lanes, where it is exact: `1 − √(1 − α)` (`half`: exponent ½)
+/// or `α` (exponent 1), and 1 at `α ≥ 1`.
+#[inline(always)]
+fn corrected<L: Lanes>(half: bool, alpha: L::F) -> L::F {
+    let one = L::splat(1.0);
+    let c = if half { L::sub(one, L::sqrt(L::sub(one, alpha))) } else { alpha };
+    L::select(L::gt(one, alpha), c, one)
 }
 
 /// Prepares the sub-samples of the coherent segments between neighbouring lanes of `out`, as
@@ -408,9 +415,8 @@ pub(crate) unsafe fn segment_lanes<L: Lanes>(
     let rise = L::sub(a1, a0);
     for j in 0..SEGMENT {
         let alpha = L::add(a0, L::mul(rise, L::mul(L::splat(j as f32), inv)));
-        let corrected = if half { L::sub(one, L::sqrt(L::sub(one, alpha))) } else { alpha };
         L::store(alpha, &mut out.seg_alpha[j], at);
-        L::store(L::select(L::gt(one, alpha), corrected, one), &mut out.seg_weight[j], at);
+        L::store(corrected::<L>(half, alpha), &mut out.seg_weight[j], at);
         for c in 0..3 {
             let material = L::add(L::splat(semi[c]), L::mul(L::splat(span[c]), alpha));
             L::store(L::add(L::mul(d[c], material), sp[c]), &mut out.seg_shaded[j][c], at);
