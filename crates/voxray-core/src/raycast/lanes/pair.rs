@@ -1,0 +1,181 @@
+//! Two vectors of lanes as one: every operation is applied to both halves in turn, so that two
+//! independent chains of dependent instructions (two gathers' waits, two divisions) are in flight
+//! together where one vector's chain would leave the core idle.
+
+use std::marker::PhantomData;
+
+use super::Lanes;
+
+/// `L`'s vectors in pairs: `2 · L::N` lanes, the low half first.
+pub(super) struct Pair<L>(PhantomData<L>);
+
+#[inline(always)]
+fn both<T: Copy, U>(a: [T; 2], f: impl Fn(T) -> U) -> [U; 2] {
+    [f(a[0]), f(a[1])]
+}
+
+#[inline(always)]
+fn zip<T: Copy, S: Copy, U>(a: [T; 2], b: [S; 2], f: impl Fn(T, S) -> U) -> [U; 2] {
+    [f(a[0], b[0]), f(a[1], b[1])]
+}
+
+// SAFETY: every method calls `L`'s, so it runs `L`'s instruction set, and is used only where `L` is.
+unsafe impl<L: Lanes> Lanes for Pair<L> {
+    const N: usize = 2 * L::N;
+    type F = [L::F; 2];
+    type I = [L::I; 2];
+    type M = [L::M; 2];
+
+    #[inline(always)]
+    fn splat(x: f32) -> Self::F {
+        let v = L::splat(x);
+        [v, v]
+    }
+    #[inline(always)]
+    fn load(a: &[f32], at: usize) -> Self::F {
+        [L::load(a, at), L::load(a, at + L::N)]
+    }
+    #[inline(always)]
+    fn store(v: Self::F, a: &mut [f32], at: usize) {
+        L::store(v[0], a, at);
+        L::store(v[1], a, at + L::N);
+    }
+    #[inline(always)]
+    fn add(a: Self::F, b: Self::F) -> Self::F {
+        zip(a, b, L::add)
+    }
+    #[inline(always)]
+    fn sub(a: Self::F, b: Self::F) -> Self::F {
+        zip(a, b, L::sub)
+    }
+    #[inline(always)]
+    fn mul(a: Self::F, b: Self::F) -> Self::F {
+        zip(a, b, L::mul)
+    }
+    #[inline(always)]
+    fn div(a: Self::F, b: Self::F) -> Self::F {
+        zip(a, b, L::div)
+    }
+    #[inline(always)]
+    fn sqrt(a: Self::F) -> Self::F {
+        both(a, L::sqrt)
+    }
+    #[inline(always)]
+    fn max(a: Self::F, b: Self::F) -> Self::F {
+        zip(a, b, L::max)
+    }
+    #[inline(always)]
+    fn min(a: Self::F, b: Self::F) -> Self::F {
+        zip(a, b, L::min)
+    }
+    #[inline(always)]
+    fn neg(a: Self::F) -> Self::F {
+        both(a, L::neg)
+    }
+    #[inline(always)]
+    fn gt(a: Self::F, b: Self::F) -> Self::M {
+        zip(a, b, L::gt)
+    }
+    #[inline(always)]
+    fn select(m: Self::M, t: Self::F, f: Self::F) -> Self::F {
+        [L::select(m[0], t[0], f[0]), L::select(m[1], t[1], f[1])]
+    }
+    #[inline(always)]
+    fn and(a: Self::M, b: Self::M) -> Self::M {
+        zip(a, b, L::and)
+    }
+    #[inline(always)]
+    fn and_not(a: Self::M, b: Self::M) -> Self::M {
+        zip(a, b, L::and_not)
+    }
+    #[inline(always)]
+    fn bits(m: Self::M) -> u32 {
+        L::bits(m[0]) | L::bits(m[1]) << L::N
+    }
+    #[inline(always)]
+    fn from_bits(bits: u32) -> Self::M {
+        let low = (1u32 << L::N) - 1;
+        [L::from_bits(bits & low), L::from_bits((bits >> L::N) & low)]
+    }
+
+    #[inline(always)]
+    fn isplat(x: i32) -> Self::I {
+        let v = L::isplat(x);
+        [v, v]
+    }
+    #[inline(always)]
+    fn iadd(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, L::iadd)
+    }
+    #[inline(always)]
+    fn imul(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, L::imul)
+    }
+    #[inline(always)]
+    fn ilt(a: Self::I, b: Self::I) -> Self::M {
+        zip(a, b, L::ilt)
+    }
+    #[inline(always)]
+    fn iselect(m: Self::M, t: Self::I, f: Self::I) -> Self::I {
+        [L::iselect(m[0], t[0], f[0]), L::iselect(m[1], t[1], f[1])]
+    }
+    #[inline(always)]
+    fn isub(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, L::isub)
+    }
+    #[inline(always)]
+    fn iand(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, L::iand)
+    }
+    #[inline(always)]
+    fn ior(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, L::ior)
+    }
+    #[inline(always)]
+    fn imax(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, L::imax)
+    }
+    #[inline(always)]
+    fn shl(a: Self::I, n: u32) -> Self::I {
+        [L::shl(a[0], n), L::shl(a[1], n)]
+    }
+    #[inline(always)]
+    fn sar(a: Self::I, n: u32) -> Self::I {
+        [L::sar(a[0], n), L::sar(a[1], n)]
+    }
+    #[inline(always)]
+    fn iload(a: &[i32], at: usize) -> Self::I {
+        [L::iload(a, at), L::iload(a, at + L::N)]
+    }
+    #[inline(always)]
+    fn istore(v: Self::I, a: &mut [i32], at: usize) {
+        L::istore(v[0], a, at);
+        L::istore(v[1], a, at + L::N);
+    }
+    #[inline(always)]
+    unsafe fn gather_bytes(v: &[u8], i: Self::I, m: Self::M) -> Self::I {
+        // SAFETY: the caller's contract, half by half.
+        unsafe { [L::gather_bytes(v, i[0], m[0]), L::gather_bytes(v, i[1], m[1])] }
+    }
+    #[inline(always)]
+    fn to_int(a: Self::F) -> Self::I {
+        both(a, L::to_int)
+    }
+    #[inline(always)]
+    fn to_float(a: Self::I) -> Self::F {
+        both(a, L::to_float)
+    }
+    #[inline(always)]
+    unsafe fn gather_pair(v: &[u16], i: Self::I, m: Self::M) -> (Self::F, Self::F) {
+        // SAFETY: the caller's contract, half by half.
+        let (a, b) = unsafe { (L::gather_pair(v, i[0], m[0]), L::gather_pair(v, i[1], m[1])) };
+        ([a.0, b.0], [a.1, b.1])
+    }
+    #[inline(always)]
+    unsafe fn gather_corner(v: &[u16], i: Self::I, m: Self::M, active: Self::M) -> (Self::F, Self::F) {
+        // SAFETY: the caller's contract, half by half.
+        let (a, b) =
+            unsafe { (L::gather_corner(v, i[0], m[0], active[0]), L::gather_corner(v, i[1], m[1], active[1])) };
+        ([a.0, b.0], [a.1, b.1])
+    }
+}
