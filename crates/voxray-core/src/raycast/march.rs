@@ -11,7 +11,7 @@
 use glam::{Vec3, Vec3A};
 
 use super::lanes::{
-    self, Batch, Evaluated, HALF, LANES, LaneContext, LeapContext, LeapLanes, RayLine, SEGMENT, Simd, WALKERS,
+    self, Batch, Evaluated, HALF, LANES, LaneContext, WIDE, LeapContext, LeapLanes, RayLine, SEGMENT, Simd, WALKERS,
 };
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
@@ -81,7 +81,7 @@ impl Sample {
         }
     }
     fn get(out: &Evaluated, i: usize) -> Sample {
-        let v = |a: &[[f32; LANES]; 3]| Vec3::new(a[0][i], a[1][i], a[2][i]);
+        let v = |a: &[[f32; WIDE]; 3]| Vec3::new(a[0][i], a[1][i], a[2][i]);
         Sample {
             alpha: out.alpha[i],
             shading: Shading { diffuse: v(&out.diffuse), specular: v(&out.specular) },
@@ -138,6 +138,12 @@ struct RayWalk<'a> {
     cap: usize,
     /// Whether no batch of this ray has been composited yet.
     fresh: bool,
+}
+
+/// The lanes a batch's lane passes cover: one ray's or two rays' ([`Batch::join`]).
+#[inline(always)]
+fn width(batch: &Batch) -> usize {
+    if batch.n > LANES { WIDE } else { LANES }
 }
 
 /// The lane of a coherent segment's start whose sub-samples the lanes prepare
@@ -295,10 +301,12 @@ struct Planned {
     events: Events,
 }
 
-/// Scratch of [`Kernel::resample_ray`]: a batch and what the lanes made of it.
+/// Scratch of [`Kernel::resample_ray`]: a batch (and a second ray's, joined to it as the render
+/// joins them) and what the lanes made of it.
 #[derive(Default)]
 pub(crate) struct Scratch {
     batch: Batch,
+    second: Batch,
     out: Evaluated,
 }
 
@@ -355,6 +363,9 @@ pub struct Kernel<'a> {
     /// The lane path taken: scalar unless the CPU has the asked one (or a narrower one) and the
     /// lanes can take this scene; its inputs.
     simd: Simd,
+    /// Whether two rays' batches are joined into one evaluation ([`Batch::join`]): with AVX-512,
+    /// whose one vector holds a batch (AVX2 already interleaves a batch's two vectors).
+    join: bool,
     lanes: Option<LaneContext<'a>>,
     /// The coding array for walkers in SIMD lanes, where the lane path has them.
     leap: Option<LeapContext<'a>>,
@@ -418,6 +429,7 @@ impl<'a> Kernel<'a> {
             termination: if s.early_termination >= 1.0 { f32::INFINITY } else { s.early_termination as f32 },
             background: Vec3::new(s.background[0] as f32, s.background[1] as f32, s.background[2] as f32),
             simd,
+            join: lanes.is_some() && simd == Simd::Avx512,
             weigh: match (&lanes, correction.exponent) {
                 (Some(_), 0.5) => Some(true),
                 (Some(_), 1.0) => Some(false),
@@ -618,7 +630,7 @@ impl<'a> Kernel<'a> {
                 }
             }
             if let Some(half) = self.weigh {
-                lanes::weigh(self.simd, half, out);
+                lanes::weigh(self.simd, half, width(batch), out);
             }
             self.prepare_segments(batch, out);
             return;
@@ -684,7 +696,7 @@ impl<'a> Kernel<'a> {
     #[inline]
     fn prepare_segments(&self, batch: &Batch, out: &mut Evaluated) {
         if let (Some(tint), Some(half), true) = (&self.seg_tint, self.weigh, batch.any_segment) {
-            lanes::segments(self.simd, half, tint, &batch.segments, out);
+            lanes::segments(self.simd, half, tint, &batch.segments, width(batch), out);
         }
     }
 
@@ -806,7 +818,7 @@ impl<'a> Kernel<'a> {
     /// colour `shaded`: a sample, or a prepared segment's sub-sample); returns whether the ray is
     /// terminated.
     #[inline(always)]
-    fn add_weighed(&self, acc: &mut Accumulator, weight: &[f32; LANES], shaded: &[[f32; LANES]; 3], i: usize) -> bool {
+    fn add_weighed(&self, acc: &mut Accumulator, weight: &[f32; WIDE], shaded: &[[f32; WIDE]; 3], i: usize) -> bool {
         acc.add_shaded(weight[i], Vec3A::new(shaded[0][i], shaded[1][i], shaded[2][i]));
         self.terminated(acc)
     }
@@ -1040,7 +1052,10 @@ impl<'a> Kernel<'a> {
             }
             // Evaluate and composite each planned batch; two of at most `HALF` samples share one
             // evaluation (the first in the lanes below `HALF`, the second from it on).
-            let mut waiting: Option<usize> = None;
+            // Two batches of at most `HALF` samples share one evaluation (the first ray's in the
+            // lanes below `HALF`, the second's from it on); with AVX-512, two larger ones are
+            // joined into one evaluation of two vectors whose instructions interleave.
+            let (mut halves, mut wholes): (Option<usize>, Option<usize>) = (None, None);
             for g in 0..GROUP {
                 let Some(w) = &walks[g] else { continue };
                 let n = scratch[g].batch.n;
@@ -1050,37 +1065,68 @@ impl<'a> Kernel<'a> {
                     continue;
                 }
                 stats.evaluated += n as u64;
-                let batch = if n > HALF {
-                    (g, None)
-                } else if let Some(first) = waiting.take() {
-                    let (lo, hi) = scratch.split_at_mut(g);
-                    lo[first].batch.pair(&hi[0].batch);
-                    (first, Some(g))
-                } else {
-                    waiting = Some(g);
-                    continue;
-                };
-                self.evaluate(&scratch[batch.0].batch, out);
-                let rays = [Some((batch.0, 0)), batch.1.map(|h| (h, HALF))];
-                for (r, off) in rays.into_iter().flatten() {
-                    if let Some(done) =
-                        self.finish_batch(&mut walks[r], &scratch[r].events, out, off, stats, &mut pixels[r])
-                    {
-                        firsts[!done as usize] += 1;
+                let (waiting, off) = match n {
+                    ..=HALF => (&mut halves, HALF),
+                    _ if self.join => (&mut wholes, LANES),
+                    _ => {
+                        self.evaluate_and_finish((g, None, 0), &mut walks, scratch, out, stats, pixels, &mut firsts);
+                        continue;
                     }
+                };
+                match waiting.take() {
+                    Some(first) => {
+                        self.evaluate_and_finish((first, Some(g), off), &mut walks, scratch, out, stats, pixels, &mut firsts)
+                    }
+                    None => *waiting = Some(g),
                 }
             }
-            if let Some(g) = waiting {
-                self.evaluate(&scratch[g].batch, out);
-                if let Some(done) = self.finish_batch(&mut walks[g], &scratch[g].events, out, 0, stats, &mut pixels[g])
-                {
-                    firsts[!done as usize] += 1;
-                }
+            // The last of each kind: together where there are both (a half fits a whole's second
+            // vector).
+            let last = match (wholes, halves) {
+                (Some(a), Some(b)) => Some((a, Some(b), LANES)),
+                (Some(g), None) | (None, Some(g)) => Some((g, None, 0)),
+                (None, None) => None,
+            };
+            if let Some(last) = last {
+                self.evaluate_and_finish(last, &mut walks, scratch, out, stats, pixels, &mut firsts);
             }
         }
         let [quick, slow] = firsts;
         if quick + slow > 0 {
             *first = if quick > slow { HALF } else { LANES };
+        }
+    }
+
+    /// Evaluates the batch of ray `first`, with ray `second`'s put into it from lane `off` where
+    /// there is one ([`Batch::pair`] at `HALF`, [`Batch::join`] at `LANES`), and composites each
+    /// ray's part; counts first batches by whether they finished their ray.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn evaluate_and_finish(
+        &self,
+        (first, second, off): (usize, Option<usize>, usize),
+        walks: &mut [Option<RayWalk<'a>>; GROUP],
+        scratch: &mut [Planned],
+        out: &mut Evaluated,
+        stats: &mut Stats,
+        pixels: &mut [[f32; 4]],
+        firsts: &mut [u32; 2],
+    ) {
+        if let Some(b) = second {
+            let (into, from) = if first < b {
+                let (lo, hi) = scratch.split_at_mut(b);
+                (&mut lo[first].batch, &hi[0].batch)
+            } else {
+                let (lo, hi) = scratch.split_at_mut(first);
+                (&mut hi[0].batch, &lo[b].batch)
+            };
+            if off == HALF { into.pair(from) } else { into.join(from) }
+        }
+        self.evaluate(&scratch[first].batch, out);
+        for (r, off) in [Some((first, 0)), second.map(|b| (b, off))].into_iter().flatten() {
+            if let Some(done) = self.finish_batch(&mut walks[r], &scratch[r].events, out, off, stats, &mut pixels[r]) {
+                firsts[!done as usize] += 1;
+            }
         }
     }
 
@@ -1115,23 +1161,38 @@ impl<'a> Kernel<'a> {
         for (w, ray) in walks.iter_mut().zip(rays) {
             *w = self.locate(ray);
         }
+        // Each round takes 16 samples of every ray left, two rays' batches in one evaluation
+        // where the render joins them.
         let mut left = true;
         while left {
             left = false;
+            let mut waiting = false;
             for w in walks.iter_mut() {
                 let Some((k, k1, line)) = w.as_mut() else { continue };
-                scratch.batch.start(*line);
-                while *k <= *k1 && scratch.batch.n < LANES {
-                    scratch.batch.push(*k);
+                let batch = if waiting { &mut scratch.second } else { &mut scratch.batch };
+                batch.start(*line);
+                while *k <= *k1 && batch.n < LANES {
+                    batch.push(*k);
                     *k += 1;
                 }
-                samples += scratch.batch.n as u64;
-                sum += self.resample_batch(scratch);
+                samples += batch.n as u64;
                 if *k > *k1 {
                     *w = None;
                 } else {
                     left = true;
                 }
+                if self.join && !waiting && batch.n > HALF {
+                    waiting = true;
+                    continue;
+                }
+                if waiting {
+                    scratch.batch.join(&scratch.second);
+                    waiting = false;
+                }
+                sum += self.resample_batch(scratch);
+            }
+            if waiting {
+                sum += self.resample_batch(scratch);
             }
         }
         (samples, sum)
@@ -1142,7 +1203,7 @@ impl<'a> Kernel<'a> {
     /// sample's values only (the lanes' call cannot be elided, and a sum over every lane would add
     /// a chain of dependent additions the kernel does not have).
     fn resample_batch(&self, scratch: &mut Scratch) -> f32 {
-        let Scratch { batch, out } = scratch;
+        let Scratch { batch, out, .. } = scratch;
         if let Some(ctx) = &self.lanes
             && lanes::resample(self.simd, ctx, batch, out)
         {

@@ -211,6 +211,8 @@ unsafe impl Lanes for Avx2 {
 /// The CPU has AVX2; `ctx` satisfies [`LaneContext::supports`].
 #[target_feature(enable = "avx2")]
 pub(super) unsafe fn evaluate(ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) {
+    // Batches are joined only for AVX-512.
+    debug_assert!(batch.n <= super::LANES);
     if batch.n > Avx2::N {
         // SAFETY: AVX2 is enabled here; the caller vouches for `ctx`.
         unsafe { evaluate_lanes::<Pair<Avx2>, true>(ctx, batch, 0, out) };
@@ -246,6 +248,8 @@ pub(super) unsafe fn leap(
 /// The CPU has AVX2; `ctx` satisfies [`LaneContext::supports`].
 #[target_feature(enable = "avx2")]
 pub(super) unsafe fn resample(ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) {
+    // Batches are joined only for AVX-512.
+    debug_assert!(batch.n <= super::LANES);
     if batch.n > Avx2::N {
         // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
         unsafe { evaluate_lanes::<Pair<Avx2>, false>(ctx, batch, 0, out) };
@@ -260,10 +264,11 @@ pub(super) unsafe fn resample(ctx: &LaneContext, batch: &Batch, out: &mut Evalua
 /// # Safety
 /// The CPU has AVX2.
 #[target_feature(enable = "avx2")]
-pub(super) unsafe fn weigh(half: bool, out: &mut Evaluated) {
-    const _: () = assert!(super::LANES == Pair::<Avx2>::N);
-    // SAFETY: the instruction set is enabled here.
-    unsafe { weigh_lanes::<Pair<Avx2>>(half, out, 0) };
+pub(super) unsafe fn weigh(half: bool, width: usize, out: &mut Evaluated) {
+    for at in (0..width).step_by(Pair::<Avx2>::N) {
+        // SAFETY: the instruction set is enabled here.
+        unsafe { weigh_lanes::<Pair<Avx2>>(half, out, at) };
+    }
 }
 
 /// [`super::segments`].
@@ -271,8 +276,16 @@ pub(super) unsafe fn weigh(half: bool, out: &mut Evaluated) {
 /// # Safety
 /// The CPU has AVX2.
 #[target_feature(enable = "avx2")]
-pub(super) unsafe fn segments(half: bool, tint: &([f32; 3], [f32; 3]), n: &[i32; super::LANES], out: &mut Evaluated) {
+pub(super) unsafe fn segments(
+    half: bool,
+    tint: &([f32; 3], [f32; 3]),
+    n: &[i32; super::WIDE],
+    width: usize,
+    out: &mut Evaluated,
+) {
     let next = super::neighbours(out);
-    // SAFETY: the instruction set is enabled here.
-    unsafe { segment_lanes::<Pair<Avx2>>(half, tint, n, &next, out, 0) };
+    for at in (0..width).step_by(Pair::<Avx2>::N) {
+        // SAFETY: the instruction set is enabled here.
+        unsafe { segment_lanes::<Pair<Avx2>>(half, tint, n, &next, out, at) };
+    }
 }

@@ -2,6 +2,7 @@
 
 use std::arch::x86_64::*;
 
+use super::pair::Pair;
 use super::{
     Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes, segment_lanes,
     weigh_lanes,
@@ -188,8 +189,13 @@ unsafe impl Lanes for Avx512 {
 /// The CPU has AVX-512F; `ctx` satisfies [`LaneContext::supports`].
 #[target_feature(enable = "avx512f")]
 pub(super) unsafe fn evaluate(ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) {
-    // SAFETY: AVX-512F is enabled here; the caller vouches for `ctx`.
-    unsafe { evaluate_lanes::<Avx512, true>(ctx, batch, 0, out) };
+    if batch.n > Avx512::N {
+        // SAFETY: AVX-512F is enabled here; the caller vouches for `ctx`.
+        unsafe { evaluate_lanes::<Pair<Avx512>, true>(ctx, batch, 0, out) };
+    } else {
+        // SAFETY: as above.
+        unsafe { evaluate_lanes::<Avx512, true>(ctx, batch, 0, out) };
+    }
 }
 
 /// [`super::leap`], two vectors of 16 lanes.
@@ -215,11 +221,12 @@ pub(super) unsafe fn leap(
 /// The CPU has AVX-512F; `ctx` satisfies [`LaneContext::supports`].
 #[target_feature(enable = "avx512f")]
 pub(super) unsafe fn resample(ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) {
-    let mut at = 0;
-    while at < batch.n {
+    if batch.n > Avx512::N {
         // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
-        unsafe { evaluate_lanes::<Avx512, false>(ctx, batch, at, out) };
-        at += Avx512::N;
+        unsafe { evaluate_lanes::<Pair<Avx512>, false>(ctx, batch, 0, out) };
+    } else {
+        // SAFETY: as above.
+        unsafe { evaluate_lanes::<Avx512, false>(ctx, batch, 0, out) };
     }
 }
 
@@ -228,8 +235,8 @@ pub(super) unsafe fn resample(ctx: &LaneContext, batch: &Batch, out: &mut Evalua
 /// # Safety
 /// The CPU has AVX-512F.
 #[target_feature(enable = "avx512f")]
-pub(super) unsafe fn weigh(half: bool, out: &mut Evaluated) {
-    for at in (0..super::LANES).step_by(Avx512::N) {
+pub(super) unsafe fn weigh(half: bool, width: usize, out: &mut Evaluated) {
+    for at in (0..width).step_by(Avx512::N) {
         // SAFETY: the instruction set is enabled here.
         unsafe { weigh_lanes::<Avx512>(half, out, at) };
     }
@@ -240,9 +247,15 @@ pub(super) unsafe fn weigh(half: bool, out: &mut Evaluated) {
 /// # Safety
 /// The CPU has AVX-512F.
 #[target_feature(enable = "avx512f")]
-pub(super) unsafe fn segments(half: bool, tint: &([f32; 3], [f32; 3]), n: &[i32; super::LANES], out: &mut Evaluated) {
+pub(super) unsafe fn segments(
+    half: bool,
+    tint: &([f32; 3], [f32; 3]),
+    n: &[i32; super::WIDE],
+    width: usize,
+    out: &mut Evaluated,
+) {
     let next = super::neighbours(out);
-    for at in (0..super::LANES).step_by(Avx512::N) {
+    for at in (0..width).step_by(Avx512::N) {
         // SAFETY: the instruction set is enabled here.
         unsafe { segment_lanes::<Avx512>(half, tint, n, &next, out, at) };
     }

@@ -1,6 +1,8 @@
 //! Samples in SIMD lanes: up to [`LANES`] samples of one ray (opacity, gradient, Phong shading and
 //! colour) computed side by side with AVX2 (8 lanes) or AVX-512 (16 lanes), chosen at run time, so
-//! the binary still runs on any x86-64 (scalar path).
+//! the binary still runs on any x86-64 (scalar path). A batch is evaluated in two vectors at once
+//! where it fills them ([`pair::Pair`]: two AVX2 vectors, or with AVX-512 two rays' batches
+//! joined), so that the two chains of dependent instructions overlap.
 //!
 //! Invariant: every lane performs the scalar kernel's IEEE operations in the scalar kernel's order
 //! (no fused multiply-add, no approximate reciprocals), so a lane's result is bit-identical to
@@ -106,18 +108,30 @@ impl RayLine {
 /// Lanes a ray's batch holds when two rays share one evaluation.
 pub(crate) const HALF: usize = LANES / 2;
 
-/// Up to [`LANES`] samples, by index: the lanes compute their positions. Samples of one ray, or of
-/// two: lanes below `split` lie on `lines[0]`, the others on `lines[1]`.
+/// Lanes of two rays' batches evaluated together ([`Batch::join`]).
+pub(crate) const WIDE: usize = 2 * LANES;
+
+/// The mask of the low `n` lanes (`n ≤ 32`).
+#[inline(always)]
+fn low_lanes(n: usize) -> u32 {
+    if n >= 32 { u32::MAX } else { (1u32 << n) - 1 }
+}
+
+/// Samples of one ray or two, by index: the lanes compute their positions. Lanes
+/// below `split` lie on `lines[0]`, the others on `lines[1]`: two rays' halves ([`Batch::pair`]) or
+/// two rays' batches ([`Batch::join`], up to [`WIDE`] lanes).
 #[derive(Clone, Debug)]
 pub(crate) struct Batch {
     pub n: usize,
     pub lines: [RayLine; 2],
     pub split: usize,
     /// Each lane's sample index, as `f32` (the value `RayLine::at` multiplies by the step).
-    pub k: [f32; LANES],
+    pub k: [f32; WIDE],
+    /// The lanes holding a sample (below `n`; a joined batch's first ray may leave a gap).
+    pub active: u32,
     /// Sub-samples of the short coherent segment from each lane to the next that [`segments`]
     /// prepares (0: none), and whether there is one.
-    pub segments: [i32; LANES],
+    pub segments: [i32; WIDE],
     pub any_segment: bool,
 }
 
@@ -127,8 +141,9 @@ impl Default for Batch {
             n: 0,
             lines: [RayLine::default(); 2],
             split: LANES,
-            k: [0.0; LANES],
-            segments: [0; LANES],
+            k: [0.0; WIDE],
+            active: 0,
+            segments: [0; WIDE],
             any_segment: false,
         }
     }
@@ -140,6 +155,7 @@ impl Batch {
     pub fn push(&mut self, k: i64) -> usize {
         let i = self.n;
         self.k[i] = k as f32;
+        self.active |= 1 << i;
         self.n += 1;
         i
     }
@@ -148,10 +164,11 @@ impl Batch {
     #[inline]
     pub fn start(&mut self, line: RayLine) {
         self.n = 0;
+        self.active = 0;
         self.lines = [line; 2];
         self.split = LANES;
         if self.any_segment {
-            self.segments = [0; LANES];
+            self.segments = [0; WIDE];
             self.any_segment = false;
         }
     }
@@ -182,12 +199,28 @@ impl Batch {
         debug_assert!(self.n <= HALF && other.n <= HALF && self.split == LANES);
         self.k[HALF..HALF + other.n].copy_from_slice(&other.k[..other.n]);
         if other.any_segment {
-            self.segments[HALF..].copy_from_slice(&other.segments[..HALF]);
+            self.segments[HALF..LANES].copy_from_slice(&other.segments[..HALF]);
             self.any_segment = true;
         }
         self.lines[1] = other.lines[0];
         self.split = HALF;
         self.n = HALF + other.n;
+        self.active |= other.active << HALF;
+    }
+
+    /// Takes `other`'s samples into lanes `LANES ..`, both batches of one ray each: the two rays
+    /// are evaluated together, their vectors' instructions interleaved.
+    #[inline]
+    pub fn join(&mut self, other: &Batch) {
+        debug_assert!(self.n <= LANES && other.n <= LANES && self.split == LANES && other.split == LANES);
+        self.k[LANES..LANES + other.n].copy_from_slice(&other.k[..other.n]);
+        if other.any_segment {
+            self.segments[LANES..].copy_from_slice(&other.segments[..LANES]);
+            self.any_segment = true;
+        }
+        self.lines[1] = other.lines[0];
+        self.n = LANES + other.n;
+        self.active |= other.active << LANES;
     }
 }
 
@@ -200,7 +233,7 @@ fn by_ray<L: Lanes>(split: usize, at: usize, lo: f32, hi: f32) -> L::F {
     } else if below == 0 {
         L::splat(hi)
     } else {
-        let upper = ((1u32 << L::N) - 1) & !((1u32 << below) - 1);
+        let upper = low_lanes(L::N) & !low_lanes(below);
         L::select(L::from_bits(upper), L::splat(hi), L::splat(lo))
     }
 }
@@ -225,20 +258,20 @@ fn batch_positions<L: Lanes>(batch: &Batch, at: usize, scene: bool) -> [L::F; 3]
 /// opacity is zero), and the compositing weights where [`weigh`] ran.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct Evaluated {
-    pub alpha: [f32; LANES],
-    pub diffuse: [[f32; LANES]; 3],
-    pub specular: [[f32; LANES]; 3],
-    pub color: [[f32; LANES]; 3],
+    pub alpha: [f32; WIDE],
+    pub diffuse: [[f32; WIDE]; 3],
+    pub specular: [[f32; WIDE]; 3],
+    pub color: [[f32; WIDE]; 3],
     /// For compositing, where [`weigh`] ran: the corrected opacity `α'` and the shaded colour
     /// `diffuse·color + specular` (meaningless where the opacity is 0).
-    pub weight: [f32; LANES],
-    pub shaded: [[f32; LANES]; 3],
+    pub weight: [f32; WIDE],
+    pub shaded: [[f32; WIDE]; 3],
     /// Where [`segments`] ran: for a coherent segment from lane `i` to lane `i + 1` of at most
     /// [`SEGMENT`] sub-samples, sub-sample `j`'s interpolated opacity, its weight (corrected
     /// opacity) and shaded colour at `[j][i]`.
-    pub seg_alpha: [[f32; LANES]; SEGMENT],
-    pub seg_weight: [[f32; LANES]; SEGMENT],
-    pub seg_shaded: [[[f32; LANES]; 3]; SEGMENT],
+    pub seg_alpha: [[f32; WIDE]; SEGMENT],
+    pub seg_weight: [[f32; WIDE]; SEGMENT],
+    pub seg_shaded: [[[f32; WIDE]; 3]; SEGMENT],
 }
 
 /// Sub-samples of the coherent segments [`segments`] prepares (longer ones are composited one by
@@ -298,18 +331,18 @@ pub(crate) fn evaluate(simd: Simd, ctx: &LaneContext, batch: &Batch, out: &mut E
 /// Weighs every lane of `out` for compositing, as `Kernel::composite` does a sample: the opacity
 /// corrected to `1 − √(1 − α)` (`half`) or kept (exponent 1), 1 at `α ≥ 1`; and the shaded colour
 /// `diffuse·color + specular`. Returns false when the path is not compiled in.
-pub(crate) fn weigh(simd: Simd, half: bool, out: &mut Evaluated) -> bool {
+pub(crate) fn weigh(simd: Simd, half: bool, width: usize, out: &mut Evaluated) -> bool {
     match simd {
         #[cfg(target_arch = "x86_64")]
         Simd::Avx2 => {
             // SAFETY: `simd` was resolved against the running CPU's features.
-            unsafe { avx2::weigh(half, out) };
+            unsafe { avx2::weigh(half, width, out) };
             true
         }
         #[cfg(target_arch = "x86_64")]
         Simd::Avx512 => {
             // SAFETY: as above.
-            unsafe { avx512::weigh(half, out) };
+            unsafe { avx512::weigh(half, width, out) };
             true
         }
         _ => false,
@@ -351,20 +384,21 @@ pub(crate) fn segments(
     simd: Simd,
     half: bool,
     tint: &([f32; 3], [f32; 3]),
-    n: &[i32; LANES],
+    n: &[i32; WIDE],
+    width: usize,
     out: &mut Evaluated,
 ) -> bool {
     match simd {
         #[cfg(target_arch = "x86_64")]
         Simd::Avx2 => {
             // SAFETY: `simd` was resolved against the running CPU's features.
-            unsafe { avx2::segments(half, tint, n, out) };
+            unsafe { avx2::segments(half, tint, n, width, out) };
             true
         }
         #[cfg(target_arch = "x86_64")]
         Simd::Avx512 => {
             // SAFETY: as above.
-            unsafe { avx512::segments(half, tint, n, out) };
+            unsafe { avx512::segments(half, tint, n, width, out) };
             true
         }
         _ => false,
@@ -373,9 +407,9 @@ pub(crate) fn segments(
 
 /// Each lane's upper neighbour in `out` (lane `i + 1` at `i`; the last lane has none, since a
 /// segment's far end is a lane of the batch): opacity, diffuse and specular, for [`segment_lanes`].
-pub(crate) fn neighbours(out: &Evaluated) -> [[f32; LANES]; 7] {
-    let mut next = [[0.0f32; LANES]; 7];
-    let up = |next: &mut [f32; LANES], v: &[f32; LANES]| next[..LANES - 1].copy_from_slice(&v[1..]);
+pub(crate) fn neighbours(out: &Evaluated) -> [[f32; WIDE]; 7] {
+    let mut next = [[0.0f32; WIDE]; 7];
+    let up = |next: &mut [f32; WIDE], v: &[f32; WIDE]| next[..WIDE - 1].copy_from_slice(&v[1..]);
     up(&mut next[0], &out.alpha);
     for c in 0..3 {
         up(&mut next[1 + c], &out.diffuse[c]);
@@ -393,8 +427,8 @@ pub(crate) fn neighbours(out: &Evaluated) -> [[f32; LANES]; 7] {
 pub(crate) unsafe fn segment_lanes<L: Lanes>(
     half: bool,
     (semi, span): &([f32; 3], [f32; 3]),
-    n: &[i32; LANES],
-    next: &[[f32; LANES]; 7],
+    n: &[i32; WIDE],
+    next: &[[f32; WIDE]; 7],
     out: &mut Evaluated,
     at: usize,
 ) {
@@ -798,7 +832,7 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     let v = ctx.opacity;
     let zero = L::splat(0.0);
     // Lanes holding a sample of the batch.
-    let active = L::from_bits(((1u32 << batch.n.saturating_sub(at).min(L::N)) - 1) & ((1u32 << L::N) - 1));
+    let active = L::from_bits((batch.active >> at) & low_lanes(L::N));
     let position = batch_positions::<L>(batch, at, false);
     // SAFETY: the caller's contract.
     let cell = unsafe { trilinear::<L>(ctx, position, active) };
