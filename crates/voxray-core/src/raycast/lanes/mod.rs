@@ -197,7 +197,8 @@ impl Batch {
     #[inline]
     pub fn pair(&mut self, other: &Batch) {
         debug_assert!(self.n <= HALF && other.n <= HALF && self.split == LANES);
-        self.k[HALF..HALF + other.n].copy_from_slice(&other.k[..other.n]);
+        // Whole halves (a fixed size, copied in registers); lanes past `other.n` are not active.
+        self.k[HALF..LANES].copy_from_slice(&other.k[..HALF]);
         if other.any_segment {
             self.segments[HALF..LANES].copy_from_slice(&other.segments[..HALF]);
             self.any_segment = true;
@@ -213,7 +214,8 @@ impl Batch {
     #[inline]
     pub fn join(&mut self, other: &Batch) {
         debug_assert!(self.n <= LANES && other.n <= LANES && self.split == LANES && other.split == LANES);
-        self.k[LANES..LANES + other.n].copy_from_slice(&other.k[..other.n]);
+        // A whole batch (a fixed size, copied in registers); lanes past `other.n` are not active.
+        self.k[LANES..].copy_from_slice(&other.k[..LANES]);
         if other.any_segment {
             self.segments[LANES..].copy_from_slice(&other.segments[..LANES]);
             self.any_segment = true;
