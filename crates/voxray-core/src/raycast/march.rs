@@ -229,9 +229,7 @@ impl RayWalk<'_> {
                 // The rest of the run, as far as the batch holds (the walk refetches after).
                 let stop = end.min(k + 1 + (self.cap - batch.n) as i64);
                 let from = batch.n as u8;
-                for j in k + 1..stop {
-                    batch.push(j);
-                }
+                batch.push_run(k + 1, stop);
                 let to = batch.n as u8;
                 match first {
                     // A fresh first sample is the lane before the rest: one run.
@@ -1171,10 +1169,9 @@ impl<'a> Kernel<'a> {
                 let Some((k, k1, line)) = w.as_mut() else { continue };
                 let batch = if waiting { &mut scratch.second } else { &mut scratch.batch };
                 batch.start(*line);
-                while *k <= *k1 && batch.n < LANES {
-                    batch.push(*k);
-                    *k += 1;
-                }
+                let stop = (*k1 + 1).min(*k + LANES as i64);
+                batch.push_run(*k, stop);
+                *k = stop;
                 samples += batch.n as u64;
                 if *k > *k1 {
                     *w = None;

@@ -160,6 +160,19 @@ impl Batch {
         i
     }
 
+    /// Appends samples `from .. to` (consecutive indices; at least none).
+    #[inline(always)]
+    pub fn push_run(&mut self, from: i64, to: i64) {
+        // In registers: `push` in a loop stores the count and the active lanes each time.
+        let (mut n, mut active) = (self.n, self.active);
+        for k in from..to {
+            self.k[n] = k as f32;
+            active |= 1 << n;
+            n += 1;
+        }
+        (self.n, self.active) = (n, active);
+    }
+
     /// Starts a batch of one ray's samples on `line`.
     #[inline]
     pub fn start(&mut self, line: RayLine) {
