@@ -11,7 +11,7 @@
 use glam::{Vec3, Vec3A};
 
 use super::lanes::{
-    self, Batch, Evaluated, HALF, LANES, LaneContext, WIDE, LeapContext, LeapLanes, RayLine, SEGMENT, Simd, WALKERS,
+    self, Batch, Evaluated, HALF, LANES, LaneContext, LeapContext, LeapLanes, RayLine, SEGMENT, Simd, WALKERS, WIDE,
 };
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
@@ -1048,11 +1048,10 @@ impl<'a> Kernel<'a> {
                     }
                 }
             }
-            // Evaluate and composite each planned batch; two of at most `HALF` samples share one
-            // evaluation (the first in the lanes below `HALF`, the second from it on).
-            // Two batches of at most `HALF` samples share one evaluation (the first ray's in the
-            // lanes below `HALF`, the second's from it on); with AVX-512, two larger ones are
-            // joined into one evaluation of two vectors whose instructions interleave.
+            // Evaluate and composite each planned batch. Two of at most `HALF` samples share one
+            // evaluation (the first ray's in the lanes below `HALF`, the second's from it on); with
+            // AVX-512, two larger ones are joined into one evaluation of two vectors whose
+            // instructions interleave.
             let (mut halves, mut wholes): (Option<usize>, Option<usize>) = (None, None);
             for g in 0..GROUP {
                 let Some(w) = &walks[g] else { continue };
@@ -1072,9 +1071,15 @@ impl<'a> Kernel<'a> {
                     }
                 };
                 match waiting.take() {
-                    Some(first) => {
-                        self.evaluate_and_finish((first, Some(g), off), &mut walks, scratch, out, stats, pixels, &mut firsts)
-                    }
+                    Some(first) => self.evaluate_and_finish(
+                        (first, Some(g), off),
+                        &mut walks,
+                        scratch,
+                        out,
+                        stats,
+                        pixels,
+                        &mut firsts,
+                    ),
                     None => *waiting = Some(g),
                 }
             }
