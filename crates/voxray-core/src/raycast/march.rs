@@ -1294,9 +1294,12 @@ mod tests {
             let k = Kernel::new(&scene);
             assert_eq!(k.simd(), simd);
             let mut unit = || Vec3::new(rnd() as f32, rnd() as f32, rnd() as f32) / u32::MAX as f32;
-            for round in 0..300 {
+            for round in 0..450 {
                 // Random lines through and around the volume, their samples scattered along them:
-                // one ray's batch, or (every third round) two rays' halves evaluated together.
+                // one ray's batch, two rays' halves evaluated together (every third round), or
+                // two rays' batches joined (AVX-512, every third round from the second: the first
+                // of 9 to 16 samples, so that lanes may stay empty below 16, the second a dense run
+                // of 1 to 16).
                 let mut line = || RayLine {
                     o: unit() * 8.0 - 0.5,
                     d: unit() - 0.5,
@@ -1306,10 +1309,12 @@ mod tests {
                 };
                 let mut s = Scratch::default();
                 s.batch.start(line());
-                let paired = round % 3 == 0;
+                // (The kernel joins batches only with AVX-512.)
+                let (paired, joined) = (round % 3 == 0, round % 3 == 1 && simd == Simd::Avx512);
                 let mut other = Batch::default();
                 other.start(line());
-                for i in 0..LANES {
+                let first = if joined { 9 + ((unit().x * 8.0) as usize).min(7) } else { LANES };
+                for i in 0..first {
                     let k = (unit().x * 24.0) as i64 - 12;
                     if paired && i >= HALF {
                         other.push(k)
@@ -1317,13 +1322,31 @@ mod tests {
                         s.batch.push(k)
                     };
                 }
+                let mine = s.batch.clone();
                 if paired {
                     s.batch.pair(&other);
                 }
+                let mut lanes: Vec<usize> = (0..first).collect();
+                if joined {
+                    let from = (unit().x * 24.0) as i64 - 12;
+                    let n = 1 + ((unit().x * LANES as f32) as i64).min(LANES as i64 - 1);
+                    other.push_run(from, from + n);
+                    assert_eq!((other.n, other.active), (n as usize, (1u32 << n) - 1));
+                    assert!((0..n as usize).all(|i| other.k[i] == (from + i as i64) as f32));
+                    s.batch.join(&other);
+                    assert_eq!(s.batch.active, ((1u32 << first) - 1) | ((1u32 << n) - 1) << LANES);
+                    lanes.extend(LANES..LANES + n as usize);
+                }
                 k.evaluate(&s.batch, &mut s.out);
-                for i in 0..LANES {
-                    let (p, pos) = s.batch.at(i);
-                    let view = -s.batch.line(i).d_scene;
+                for i in lanes {
+                    // Each lane as its own ray's batch holds it, before they were put together.
+                    let (batch, j) = match i {
+                        _ if paired && i >= HALF => (&other, i - HALF),
+                        _ if joined && i >= LANES => (&other, i - LANES),
+                        _ => (&mine, i),
+                    };
+                    let (p, pos) = batch.at(j);
+                    let view = -batch.line(j).d_scene;
                     let want = k.sample(p, pos, view);
                     let got = Sample::get(&s.out, i);
                     assert_eq!(got.alpha.to_bits(), want.alpha.to_bits(), "{} alpha at {p}", simd.name());
