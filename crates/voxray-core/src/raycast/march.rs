@@ -140,6 +140,18 @@ struct RayWalk<'a> {
     fresh: bool,
 }
 
+/// The rays of a group whose bits `mask` sets, lowest first.
+#[inline(always)]
+fn rays_of(mut mask: u64) -> impl Iterator<Item = usize> {
+    std::iter::from_fn(move || {
+        (mask != 0).then(|| {
+            let g = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            g
+        })
+    })
+}
+
 /// The lanes a batch's lane passes cover: one ray's or two rays' ([`Batch::join`]).
 #[inline(always)]
 fn width(batch: &Batch) -> usize {
@@ -983,38 +995,37 @@ impl<'a> Kernel<'a> {
             }
         }
         loop {
-            let mut planning = [false; GROUP];
+            // The rays with a batch to plan this round, as bits (rays in order, lowest first).
+            let mut planning = 0u64;
             for g in 0..GROUP {
                 if let Some(w) = &mut walks[g] {
                     let sc = &mut scratch[g];
                     w.start_batch(&mut sc.batch, &mut sc.events);
-                    planning[g] = true;
+                    planning |= 1 << g;
                 }
             }
-            if !planning.contains(&true) {
+            if planning == 0 {
                 break;
             }
+            let started = planning;
             // A ray whose last batch filled up inside a dense run finishes the run first (the lanes
             // would read its code afresh).
-            for g in 0..GROUP {
-                if planning[g]
-                    && let Some(w) = &mut walks[g]
+            for g in rays_of(planning) {
+                if let Some(w) = &mut walks[g]
                     && w.k < w.run_end
                 {
                     let sc = &mut scratch[g];
-                    planning[g] = w.plan_step(&mut sc.batch, &mut sc.events, stats, None);
+                    if !w.plan_step(&mut sc.batch, &mut sc.events, stats, None) {
+                        planning &= !(1 << g);
+                    }
                 }
             }
             // Rays in SIMD lanes walk their whole batch inside `leap`; the others step in turn.
             if let Some(ctx) = &self.leap {
-                let mut live = 0u64;
-                for g in 0..GROUP {
-                    if planning[g]
-                        && vector & (1u64 << g) != 0
-                        && let Some(w) = &walks[g]
-                    {
+                let live = planning & vector;
+                for g in rays_of(live) {
+                    if let Some(w) = &walks[g] {
                         leap.k[g] = w.k as i32;
-                        live |= 1u64 << g;
                     }
                 }
                 let mut fetches = 0;
@@ -1026,25 +1037,23 @@ impl<'a> Kernel<'a> {
                     more.then_some(w.k as i32)
                 };
                 if live != 0 && lanes::leap(self.simd, ctx, leap, live, &mut fetches, &mut stop) {
-                    for g in 0..GROUP {
-                        if live & (1u64 << g) != 0
-                            && let Some(w) = &mut walks[g]
-                        {
+                    for g in rays_of(live) {
+                        if let Some(w) = &mut walks[g] {
                             // A lane that ran past its ray's end stopped without `stop`.
                             w.k = w.k.max(leap.k[g] as i64);
-                            planning[g] = false;
                         }
                     }
+                    planning &= !live;
                 }
                 stats.fetches += fetches;
             }
-            while planning.contains(&true) {
-                for g in 0..GROUP {
-                    if planning[g]
-                        && let Some(w) = &mut walks[g]
-                    {
+            while planning != 0 {
+                for g in rays_of(planning) {
+                    if let Some(w) = &mut walks[g] {
                         let sc = &mut scratch[g];
-                        planning[g] = w.plan_step(&mut sc.batch, &mut sc.events, stats, None);
+                        if !w.plan_step(&mut sc.batch, &mut sc.events, stats, None) {
+                            planning &= !(1 << g);
+                        }
                     }
                 }
             }
@@ -1053,7 +1062,7 @@ impl<'a> Kernel<'a> {
             // AVX-512, two larger ones are joined into one evaluation of two vectors whose
             // instructions interleave.
             let (mut halves, mut wholes): (Option<usize>, Option<usize>) = (None, None);
-            for g in 0..GROUP {
+            for g in rays_of(started) {
                 let Some(w) = &walks[g] else { continue };
                 let n = scratch[g].batch.n;
                 if scratch[g].events.n == 0 {
