@@ -122,6 +122,7 @@ fn low_lanes(n: usize) -> u32 {
 /// two rays' batches ([`Batch::join`], up to [`WIDE`] lanes).
 #[derive(Clone, Debug)]
 pub(crate) struct Batch {
+    /// Lanes up to the last sample's (a joined batch's second ray starts at lane `LANES`).
     pub n: usize,
     pub lines: [RayLine; 2],
     pub split: usize,
