@@ -706,7 +706,7 @@ impl<'a> Kernel<'a> {
     #[inline]
     fn prepare_segments(&self, batch: &Batch, out: &mut Evaluated) {
         if let (Some(tint), Some(half), true) = (&self.seg_tint, self.weigh, batch.any_segment) {
-            lanes::segments(self.simd, half, tint, &batch.segments, width(batch), out);
+            lanes::segments(self.simd, half, tint, &batch.segments, width(batch), batch.longest as usize, out);
         }
     }
 

@@ -281,11 +281,12 @@ pub(super) unsafe fn segments(
     tint: &([f32; 3], [f32; 3]),
     n: &[i32; super::WIDE],
     width: usize,
+    subs: usize,
     out: &mut Evaluated,
 ) {
     let next = super::neighbours(out);
     for at in (0..width).step_by(Pair::<Avx2>::N) {
         // SAFETY: the instruction set is enabled here.
-        unsafe { segment_lanes::<Pair<Avx2>>(half, tint, n, &next, out, at) };
+        unsafe { segment_lanes::<Pair<Avx2>>(half, tint, n, &next, subs, out, at) };
     }
 }

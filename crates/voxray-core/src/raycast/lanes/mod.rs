@@ -134,6 +134,8 @@ pub(crate) struct Batch {
     /// prepares (0: none), and whether there is one.
     pub segments: [i32; WIDE],
     pub any_segment: bool,
+    /// The most sub-samples of the segments marked (their lanes prepare no more).
+    pub longest: i32,
 }
 
 impl Default for Batch {
@@ -146,6 +148,7 @@ impl Default for Batch {
             active: 0,
             segments: [0; WIDE],
             any_segment: false,
+            longest: 0,
         }
     }
 }
@@ -184,6 +187,7 @@ impl Batch {
         if self.any_segment {
             self.segments = [0; WIDE];
             self.any_segment = false;
+            self.longest = 0;
         }
     }
 
@@ -192,6 +196,7 @@ impl Batch {
     pub fn mark_segment(&mut self, i: usize, n: i32) {
         self.segments[i] = n;
         self.any_segment = true;
+        self.longest = self.longest.max(n);
     }
 
     /// The line lane `i` lies on.
@@ -216,6 +221,7 @@ impl Batch {
         if other.any_segment {
             self.segments[HALF..LANES].copy_from_slice(&other.segments[..HALF]);
             self.any_segment = true;
+            self.longest = self.longest.max(other.longest);
         }
         self.lines[1] = other.lines[0];
         self.split = HALF;
@@ -233,6 +239,7 @@ impl Batch {
         if other.any_segment {
             self.segments[LANES..].copy_from_slice(&other.segments[..LANES]);
             self.any_segment = true;
+            self.longest = self.longest.max(other.longest);
         }
         self.lines[1] = other.lines[0];
         self.n = LANES + other.n;
@@ -393,28 +400,30 @@ fn corrected<L: Lanes>(half: bool, alpha: L::F) -> L::F {
 /// Prepares the sub-samples of the coherent segments between neighbouring lanes of `out`, as
 /// `Kernel::composite_segment` composites them: `n[i]` sub-samples (1 ..= [`SEGMENT`]) of the
 /// segment from lane `i` to lane `i + 1` (0: none from lane `i`), colour by opacity (`tint`: semi,
-/// opaque − semi), the correction exact (`half`: exponent ½, else 1). Each lane's opacity and
-/// shading must be in `out` ([`evaluate`]). Returns false, computing nothing, when the path is not
-/// compiled in.
+/// opaque − semi), the correction exact (`half`: exponent ½, else 1), in the lanes below `width`;
+/// sub-samples from `subs` on (the longest segment's count) are not prepared. Each lane's opacity
+/// and shading must be in `out` ([`evaluate`]). Returns false, computing nothing, when the path is
+/// not compiled in.
 pub(crate) fn segments(
     simd: Simd,
     half: bool,
     tint: &([f32; 3], [f32; 3]),
     n: &[i32; WIDE],
     width: usize,
+    subs: usize,
     out: &mut Evaluated,
 ) -> bool {
     match simd {
         #[cfg(target_arch = "x86_64")]
         Simd::Avx2 => {
             // SAFETY: `simd` was resolved against the running CPU's features.
-            unsafe { avx2::segments(half, tint, n, width, out) };
+            unsafe { avx2::segments(half, tint, n, width, subs, out) };
             true
         }
         #[cfg(target_arch = "x86_64")]
         Simd::Avx512 => {
             // SAFETY: as above.
-            unsafe { avx512::segments(half, tint, n, width, out) };
+            unsafe { avx512::segments(half, tint, n, width, subs, out) };
             true
         }
         _ => false,
@@ -445,6 +454,7 @@ pub(crate) unsafe fn segment_lanes<L: Lanes>(
     (semi, span): &([f32; 3], [f32; 3]),
     n: &[i32; WIDE],
     next: &[[f32; WIDE]; 7],
+    subs: usize,
     out: &mut Evaluated,
     at: usize,
 ) {
@@ -465,7 +475,7 @@ pub(crate) unsafe fn segment_lanes<L: Lanes>(
     let none = L::ilt(count, L::isplat(1));
     let inv = L::div(one, L::to_float(L::iselect(none, L::isplat(1), count)));
     let rise = L::sub(a1, a0);
-    for j in 0..SEGMENT {
+    for j in 0..subs.min(SEGMENT) {
         let alpha = L::add(a0, L::mul(rise, L::mul(L::splat(j as f32), inv)));
         L::store(alpha, &mut out.seg_alpha[j], at);
         L::store(corrected::<L>(half, alpha), &mut out.seg_weight[j], at);
