@@ -705,7 +705,7 @@ impl<'a> Kernel<'a> {
     /// `batch` ([`Batch::mark_segment`]), where the kernel does.
     #[inline]
     fn prepare_segments(&self, batch: &Batch, out: &mut Evaluated) {
-        if let (Some(tint), Some(half), true) = (&self.seg_tint, self.weigh, batch.any_segment) {
+        if let (Some(tint), Some(half), true) = (&self.seg_tint, self.weigh, batch.longest > 0) {
             lanes::segments(self.simd, half, tint, &batch.segments, width(batch), batch.longest as usize, out);
         }
     }

@@ -4,8 +4,8 @@ use std::arch::x86_64::*;
 
 use super::pair::Pair;
 use super::{
-    Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes, segment_lanes,
-    weigh_lanes,
+    Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_batch, leap_lanes, segment_passes,
+    weigh_passes,
 };
 
 /// AVX2 vectors of 8 lanes; masks are all-ones float lanes.
@@ -204,22 +204,16 @@ unsafe impl Lanes for Avx2 {
     }
 }
 
-/// Evaluates `batch`: one vector of 8 lanes, or two whose instructions interleave (their chains
-/// of dependent operations overlap: 3–7 % faster than one vector after the other).
+/// Evaluates `batch` (one ray's or two rays' halves: the kernel joins two rays' batches only with
+/// AVX-512): one vector of 8 lanes, or two whose instructions interleave (their chains of dependent
+/// operations overlap: 4–8 % faster than one vector after the other).
 ///
 /// # Safety
 /// The CPU has AVX2; `ctx` satisfies [`LaneContext::supports`].
 #[target_feature(enable = "avx2")]
 pub(super) unsafe fn evaluate(ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) {
-    // Batches are joined only for AVX-512.
-    debug_assert!(batch.n <= super::LANES);
-    if batch.n > Avx2::N {
-        // SAFETY: AVX2 is enabled here; the caller vouches for `ctx`.
-        unsafe { evaluate_lanes::<Pair<Avx2>, true>(ctx, batch, 0, out) };
-    } else {
-        // SAFETY: as above.
-        unsafe { evaluate_lanes::<Avx2, true>(ctx, batch, 0, out) };
-    }
+    // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
+    unsafe { evaluate_batch::<Avx2, true>(ctx, batch, out) };
 }
 
 /// [`super::leap`], two vectors of 8 lanes at a time.
@@ -248,15 +242,8 @@ pub(super) unsafe fn leap(
 /// The CPU has AVX2; `ctx` satisfies [`LaneContext::supports`].
 #[target_feature(enable = "avx2")]
 pub(super) unsafe fn resample(ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) {
-    // Batches are joined only for AVX-512.
-    debug_assert!(batch.n <= super::LANES);
-    if batch.n > Avx2::N {
-        // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
-        unsafe { evaluate_lanes::<Pair<Avx2>, false>(ctx, batch, 0, out) };
-    } else {
-        // SAFETY: as above.
-        unsafe { evaluate_lanes::<Avx2, false>(ctx, batch, 0, out) };
-    }
+    // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
+    unsafe { evaluate_batch::<Avx2, false>(ctx, batch, out) };
 }
 
 /// [`super::weigh`].
@@ -265,10 +252,8 @@ pub(super) unsafe fn resample(ctx: &LaneContext, batch: &Batch, out: &mut Evalua
 /// The CPU has AVX2.
 #[target_feature(enable = "avx2")]
 pub(super) unsafe fn weigh(half: bool, width: usize, out: &mut Evaluated) {
-    for at in (0..width).step_by(Pair::<Avx2>::N) {
-        // SAFETY: the instruction set is enabled here.
-        unsafe { weigh_lanes::<Pair<Avx2>>(half, out, at) };
-    }
+    // SAFETY: the instruction set is enabled here.
+    unsafe { weigh_passes::<Pair<Avx2>>(half, width, out) };
 }
 
 /// [`super::segments`].
@@ -284,9 +269,6 @@ pub(super) unsafe fn segments(
     subs: usize,
     out: &mut Evaluated,
 ) {
-    let next = super::neighbours(out);
-    for at in (0..width).step_by(Pair::<Avx2>::N) {
-        // SAFETY: the instruction set is enabled here.
-        unsafe { segment_lanes::<Pair<Avx2>>(half, tint, n, &next, subs, out, at) };
-    }
+    // SAFETY: the instruction set is enabled here.
+    unsafe { segment_passes::<Pair<Avx2>>(half, tint, n, width, subs, out) };
 }

@@ -2,10 +2,9 @@
 
 use std::arch::x86_64::*;
 
-use super::pair::Pair;
 use super::{
-    Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_lanes, leap_lanes, segment_lanes,
-    weigh_lanes,
+    Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_batch, leap_lanes, segment_passes,
+    weigh_passes,
 };
 
 /// AVX-512F vectors of 16 lanes.
@@ -183,19 +182,15 @@ unsafe impl Lanes for Avx512 {
     }
 }
 
-/// Evaluates `batch` 16 lanes at a time.
+/// Evaluates `batch`: one vector of 16 lanes, or two (two rays' batches joined) whose instructions
+/// interleave.
 ///
 /// # Safety
 /// The CPU has AVX-512F; `ctx` satisfies [`LaneContext::supports`].
 #[target_feature(enable = "avx512f")]
 pub(super) unsafe fn evaluate(ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) {
-    if batch.n > Avx512::N {
-        // SAFETY: AVX-512F is enabled here; the caller vouches for `ctx`.
-        unsafe { evaluate_lanes::<Pair<Avx512>, true>(ctx, batch, 0, out) };
-    } else {
-        // SAFETY: as above.
-        unsafe { evaluate_lanes::<Avx512, true>(ctx, batch, 0, out) };
-    }
+    // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
+    unsafe { evaluate_batch::<Avx512, true>(ctx, batch, out) };
 }
 
 /// [`super::leap`], two vectors of 16 lanes.
@@ -221,13 +216,8 @@ pub(super) unsafe fn leap(
 /// The CPU has AVX-512F; `ctx` satisfies [`LaneContext::supports`].
 #[target_feature(enable = "avx512f")]
 pub(super) unsafe fn resample(ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) {
-    if batch.n > Avx512::N {
-        // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
-        unsafe { evaluate_lanes::<Pair<Avx512>, false>(ctx, batch, 0, out) };
-    } else {
-        // SAFETY: as above.
-        unsafe { evaluate_lanes::<Avx512, false>(ctx, batch, 0, out) };
-    }
+    // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
+    unsafe { evaluate_batch::<Avx512, false>(ctx, batch, out) };
 }
 
 /// [`super::weigh`].
@@ -236,10 +226,8 @@ pub(super) unsafe fn resample(ctx: &LaneContext, batch: &Batch, out: &mut Evalua
 /// The CPU has AVX-512F.
 #[target_feature(enable = "avx512f")]
 pub(super) unsafe fn weigh(half: bool, width: usize, out: &mut Evaluated) {
-    for at in (0..width).step_by(Avx512::N) {
-        // SAFETY: the instruction set is enabled here.
-        unsafe { weigh_lanes::<Avx512>(half, out, at) };
-    }
+    // SAFETY: the instruction set is enabled here.
+    unsafe { weigh_passes::<Avx512>(half, width, out) };
 }
 
 /// [`super::segments`].
@@ -255,9 +243,6 @@ pub(super) unsafe fn segments(
     subs: usize,
     out: &mut Evaluated,
 ) {
-    let next = super::neighbours(out);
-    for at in (0..width).step_by(Avx512::N) {
-        // SAFETY: the instruction set is enabled here.
-        unsafe { segment_lanes::<Avx512>(half, tint, n, &next, subs, out, at) };
-    }
+    // SAFETY: the instruction set is enabled here.
+    unsafe { segment_passes::<Avx512>(half, tint, n, width, subs, out) };
 }

@@ -131,10 +131,8 @@ pub(crate) struct Batch {
     /// The lanes holding a sample (below `n`; a joined batch's first ray may leave a gap).
     pub active: u32,
     /// Sub-samples of the short coherent segment from each lane to the next that [`segments`]
-    /// prepares (0: none), and whether there is one.
+    /// prepares (0: none), and the most of them (0: no segment is marked).
     pub segments: [i32; WIDE],
-    pub any_segment: bool,
-    /// The most sub-samples of the segments marked (their lanes prepare no more).
     pub longest: i32,
 }
 
@@ -147,7 +145,6 @@ impl Default for Batch {
             k: [0.0; WIDE],
             active: 0,
             segments: [0; WIDE],
-            any_segment: false,
             longest: 0,
         }
     }
@@ -184,9 +181,8 @@ impl Batch {
         self.active = 0;
         self.lines = [line; 2];
         self.split = LANES;
-        if self.any_segment {
+        if self.longest > 0 {
             self.segments = [0; WIDE];
-            self.any_segment = false;
             self.longest = 0;
         }
     }
@@ -194,8 +190,8 @@ impl Batch {
     /// Marks a short coherent segment of `n` sub-samples from lane `i` to lane `i + 1`.
     #[inline]
     pub fn mark_segment(&mut self, i: usize, n: i32) {
+        debug_assert!(n > 0);
         self.segments[i] = n;
-        self.any_segment = true;
         self.longest = self.longest.max(n);
     }
 
@@ -218,9 +214,8 @@ impl Batch {
         debug_assert!(self.n <= HALF && other.n <= HALF && self.split == LANES);
         // Whole halves (a fixed size, copied in registers); lanes past `other.n` are not active.
         self.k[HALF..LANES].copy_from_slice(&other.k[..HALF]);
-        if other.any_segment {
+        if other.longest > 0 {
             self.segments[HALF..LANES].copy_from_slice(&other.segments[..HALF]);
-            self.any_segment = true;
             self.longest = self.longest.max(other.longest);
         }
         self.lines[1] = other.lines[0];
@@ -236,9 +231,8 @@ impl Batch {
         debug_assert!(self.n <= LANES && other.n <= LANES && self.split == LANES && other.split == LANES);
         // A whole batch (a fixed size, copied in registers); lanes past `other.n` are not active.
         self.k[LANES..].copy_from_slice(&other.k[..LANES]);
-        if other.any_segment {
+        if other.longest > 0 {
             self.segments[LANES..].copy_from_slice(&other.segments[..LANES]);
-            self.any_segment = true;
             self.longest = self.longest.max(other.longest);
         }
         self.lines[1] = other.lines[0];
@@ -840,6 +834,60 @@ fn lerp2<L: Lanes>(a: L::F, b: L::F, c: L::F, d: L::F, s: L::F, t: L::F) -> L::F
 fn axis<L: Lanes>(m1: L::F, c0: L::F, c1: L::F, c2: L::F, t: L::F) -> L::F {
     let one_t = L::sub(L::splat(1.0), t);
     L::mul(L::add(L::mul(one_t, L::sub(c1, m1)), L::mul(t, L::sub(c2, c0))), L::splat(0.5))
+}
+
+/// Evaluates `batch` (at most `2 · L::N` lanes) into `out`: in one vector of `L`, or in a
+/// [`pair::Pair`] of them, whose instructions interleave, where it holds more.
+///
+/// # Safety
+/// As [`evaluate_lanes`].
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(crate) unsafe fn evaluate_batch<L: Lanes, const SHADE: bool>(
+    ctx: &LaneContext,
+    batch: &Batch,
+    out: &mut Evaluated,
+) {
+    debug_assert!(batch.n <= 2 * L::N);
+    if batch.n > L::N {
+        // SAFETY: the caller's contract.
+        unsafe { evaluate_lanes::<pair::Pair<L>, SHADE>(ctx, batch, 0, out) };
+    } else {
+        // SAFETY: as above.
+        unsafe { evaluate_lanes::<L, SHADE>(ctx, batch, 0, out) };
+    }
+}
+
+/// [`weigh`] over the lanes below `width`, `L::N` at a time.
+///
+/// # Safety
+/// Runs with `L`'s instruction set.
+#[inline(always)]
+pub(crate) unsafe fn weigh_passes<L: Lanes>(half: bool, width: usize, out: &mut Evaluated) {
+    for at in (0..width).step_by(L::N) {
+        // SAFETY: the caller's contract.
+        unsafe { weigh_lanes::<L>(half, out, at) };
+    }
+}
+
+/// [`segments`] over the lanes below `width`, `L::N` at a time.
+///
+/// # Safety
+/// Runs with `L`'s instruction set.
+#[inline(always)]
+pub(crate) unsafe fn segment_passes<L: Lanes>(
+    half: bool,
+    tint: &([f32; 3], [f32; 3]),
+    n: &[i32; WIDE],
+    width: usize,
+    subs: usize,
+    out: &mut Evaluated,
+) {
+    let next = neighbours(out);
+    for at in (0..width).step_by(L::N) {
+        // SAFETY: the caller's contract.
+        unsafe { segment_lanes::<L>(half, tint, n, &next, subs, out, at) };
+    }
 }
 
 /// Evaluates lanes `at .. at + L::N` of `batch` into `out` (lanes past `batch.n` hold stale but
