@@ -11,12 +11,13 @@
 use glam::{Vec3, Vec3A};
 
 use super::lanes::{
-    self, Batch, Evaluated, HALF, LANES, LaneContext, LeapContext, LeapLanes, RayLine, SEGMENT, Simd, WALKERS, WIDE,
+    self, AHEAD, Batch, Evaluated, HALF, LANES, LaneContext, LeapContext, LeapLanes, RayLine, SEGMENT, Simd, WALKERS,
+    WIDE,
 };
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
 use crate::accel::intervals::{Interval, Method, Walker};
-use crate::accel::{Bricks, Encoder};
+use crate::accel::{Bricks, Encoder, MAX_DISTANCE};
 use crate::camera::Ray;
 use crate::shade::{Shader, Shading};
 use crate::transfer::VoxelColor;
@@ -152,6 +153,12 @@ fn rays_of(mut mask: u64) -> impl Iterator<Item = usize> {
     })
 }
 
+/// Whether a code is an empty voxel at distance ≥ 1 (1 ..= 127), whose interval the lanes leap.
+#[inline(always)]
+fn is_leap(code: u8) -> bool {
+    code.wrapping_sub(1) < MAX_DISTANCE
+}
+
 /// The lanes a batch's lane passes cover: one ray's or two rays' ([`Batch::join`]).
 #[inline(always)]
 fn width(batch: &Batch) -> usize {
@@ -202,6 +209,25 @@ impl RayWalk<'_> {
     #[inline]
     fn at(&self, k: i64) -> (Vec3, Vec3) {
         self.line.at(k)
+    }
+
+    /// The code of sample `k`'s cell, from the codes read ahead (the next [`AHEAD`] read where
+    /// `k` lies past them). Only for a ray whose walk the lanes take (`k` fits their 32 bits).
+    #[inline]
+    fn code_ahead(&self, ahead: &mut Ahead, simd: Simd, ctx: &LeapContext) -> u8 {
+        let j = self.k.wrapping_sub(ahead.k) as u64;
+        if j < AHEAD as u64 {
+            return ahead.codes[j as usize] as u8;
+        }
+        self.read_ahead(ahead, simd, ctx);
+        ahead.codes[0] as u8
+    }
+
+    /// Reads the codes of samples `k .. k + AHEAD`.
+    #[inline]
+    fn read_ahead(&self, ahead: &mut Ahead, simd: Simd, ctx: &LeapContext) {
+        lanes::codes_ahead(simd, ctx, &self.line, self.k as i32, &mut ahead.codes);
+        ahead.k = self.k;
     }
 
     fn start_batch(&mut self, batch: &mut Batch, events: &mut Events) {
@@ -304,11 +330,29 @@ impl Default for GroupScratch {
     }
 }
 
-/// One ray's planned batch: its sample indices and compositing steps.
+/// One ray's planned batch: its sample indices and compositing steps, and the codes it read ahead.
 #[derive(Default)]
 struct Planned {
     batch: Batch,
     events: Events,
+    ahead: Ahead,
+}
+
+/// The codes of a ray's samples `k .. k + AHEAD` ([`lanes::codes_ahead`]).
+struct Ahead {
+    k: i64,
+    codes: [i32; AHEAD],
+}
+
+impl Ahead {
+    /// None read.
+    const NONE: Ahead = Ahead { k: i64::MIN / 2, codes: [0; AHEAD] };
+}
+
+impl Default for Ahead {
+    fn default() -> Self {
+        Ahead::NONE
+    }
 }
 
 /// Scratch of [`Kernel::resample_ray`]: a batch (and a second ray's, joined to it as the render
@@ -973,6 +1017,7 @@ impl<'a> Kernel<'a> {
             walks[g] = self.begin(ray, stats);
             if let Some(w) = &mut walks[g] {
                 w.cap = *first;
+                scratch[g].ahead.k = Ahead::NONE.k;
             }
             match &walks[g] {
                 None => pixels[g] = self.miss(),
@@ -1029,12 +1074,34 @@ impl<'a> Kernel<'a> {
                     }
                 }
                 let mut fetches = 0;
-                let mut stop = |g: usize, k: i32, code: u8| {
+                let simd = self.simd;
+                // A lane that stops hands its ray's interval to `stop`, which plans it. Where that
+                // is a coherent segment (method `new` in material, whose segments are short), the
+                // codes of the samples ahead are read at once, for every lane that stopped in this
+                // step, and the lanes call `stop` again without a code: it plans on from them,
+                // interval after interval, until one is empty and the lanes leap it (reading its
+                // code afresh). So the ray does not wait for each segment's code in turn.
+                let mut stop = |g: usize, k: i32, code: Option<u8>| {
                     let w = walks[g].as_mut()?;
                     w.k = k as i64;
                     let sc = &mut scratch[g];
+                    let Some(code) = code else {
+                        let mut more = true;
+                        while more {
+                            let c = w.code_ahead(&mut sc.ahead, simd, ctx);
+                            if is_leap(c) {
+                                break;
+                            }
+                            more = w.plan_step(&mut sc.batch, &mut sc.events, stats, Some(c));
+                        }
+                        return more.then_some((w.k as i32, false));
+                    };
                     let more = w.plan_step(&mut sc.batch, &mut sc.events, stats, Some(code));
-                    more.then_some(w.k as i32)
+                    let ahead = more && w.last_end.is_some();
+                    if ahead {
+                        w.read_ahead(&mut sc.ahead, simd, ctx);
+                    }
+                    more.then_some((w.k as i32, ahead))
                 };
                 if live != 0 && lanes::leap(self.simd, ctx, leap, live, &mut fetches, &mut stop) {
                     for g in rays_of(live) {

@@ -4,8 +4,8 @@ use std::arch::x86_64::*;
 
 use super::pair::Pair;
 use super::{
-    Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_batch, leap_lanes, segment_passes,
-    weigh_passes,
+    AHEAD, Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, RayLine, codes_ahead_lanes, evaluate_batch,
+    leap_lanes, segment_passes, weigh_passes,
 };
 
 /// AVX2 vectors of 8 lanes; masks are all-ones float lanes.
@@ -226,7 +226,7 @@ pub(super) unsafe fn leap(
     lanes: &mut LeapLanes,
     live: u64,
     fetches: &mut u64,
-    stop: &mut dyn FnMut(usize, i32, u8) -> Option<i32>,
+    stop: &mut dyn FnMut(usize, i32, Option<u8>) -> Option<(i32, bool)>,
 ) {
     for at in [0, 32] {
         if (live >> at) & 0xffff_ffff != 0 {
@@ -271,4 +271,14 @@ pub(super) unsafe fn segments(
 ) {
     // SAFETY: the instruction set is enabled here.
     unsafe { segment_passes::<Pair<Avx2>>(half, tint, n, width, subs, out) };
+}
+
+/// [`super::codes_ahead`].
+///
+/// # Safety
+/// The CPU has AVX2; `ctx.codes` is padded by 3 bytes.
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn codes_ahead(ctx: &LeapContext, line: &RayLine, k: i32, out: &mut [i32; AHEAD]) {
+    // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
+    unsafe { codes_ahead_lanes::<Avx2>(ctx, line, k, out) };
 }

@@ -3,8 +3,8 @@
 use std::arch::x86_64::*;
 
 use super::{
-    Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, evaluate_batch, leap_lanes, segment_passes,
-    weigh_passes,
+    AHEAD, Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, RayLine, codes_ahead_lanes, evaluate_batch,
+    leap_lanes, segment_passes, weigh_passes,
 };
 
 /// AVX-512F vectors of 16 lanes.
@@ -203,7 +203,7 @@ pub(super) unsafe fn leap(
     lanes: &mut LeapLanes,
     live: u64,
     fetches: &mut u64,
-    stop: &mut dyn FnMut(usize, i32, u8) -> Option<i32>,
+    stop: &mut dyn FnMut(usize, i32, Option<u8>) -> Option<(i32, bool)>,
 ) {
     // SAFETY: AVX-512F is enabled here; the caller vouches for `ctx`.
     unsafe { leap_lanes::<Avx512, 4>(ctx, lanes, 0, live, fetches, stop) };
@@ -245,4 +245,14 @@ pub(super) unsafe fn segments(
 ) {
     // SAFETY: the instruction set is enabled here.
     unsafe { segment_passes::<Avx512>(half, tint, n, width, subs, out) };
+}
+
+/// [`super::codes_ahead`].
+///
+/// # Safety
+/// The CPU has AVX-512F; `ctx.codes` is padded by 3 bytes.
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn codes_ahead(ctx: &LeapContext, line: &RayLine, k: i32, out: &mut [i32; AHEAD]) {
+    // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
+    unsafe { codes_ahead_lanes::<Avx512>(ctx, line, k, out) };
 }

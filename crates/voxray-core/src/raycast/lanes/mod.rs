@@ -620,19 +620,22 @@ pub(crate) struct LeapContext<'a> {
     pub step: f32,
 }
 
-/// Advances the rays of `live` (bit per lane, [`WALKERS`] lanes) through empty intervals, all at once, exactly as the
-/// scalar walker would (same positions, cells and leap lengths). A lane that meets a sample not at
-/// the start of an empty interval hands it and its code to `stop(lane, k, code)`, which walks what
-/// follows there and returns where the lane goes on, or `None` when its ray stops walking; a lane
-/// past its last sample stops. Returns false, doing nothing, when the path is not compiled in. Adds the empty intervals
-/// taken to `fetches`.
+/// Advances the rays of `live` (bit per lane, [`WALKERS`] lanes) through empty intervals, all at
+/// once, exactly as the scalar walker would (same positions, cells and leap lengths). A lane that
+/// meets a sample not at the start of an empty interval hands it and its code to
+/// `stop(lane, k, Some(code))`, which walks what follows there and returns where the lane goes on
+/// and whether to call it again, or `None` when its ray stops walking. Once every lane that stopped
+/// in a step has been handed its code, those that asked are called again, `stop(lane, k, None)`
+/// (what the first call started, such as reads, is then in flight for all of them together), and
+/// return where they go on. A lane past its last sample stops. Returns false, doing nothing, when
+/// the path is not compiled in. Adds the empty intervals taken to `fetches`.
 pub(crate) fn leap(
     simd: Simd,
     ctx: &LeapContext,
     lanes: &mut LeapLanes,
     live: u64,
     fetches: &mut u64,
-    stop: &mut dyn FnMut(usize, i32, u8) -> Option<i32>,
+    stop: &mut dyn FnMut(usize, i32, Option<u8>) -> Option<(i32, bool)>,
 ) -> bool {
     match simd {
         #[cfg(target_arch = "x86_64")]
@@ -663,13 +666,9 @@ pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
     at: usize,
     live: u64,
     fetches: &mut u64,
-    stop: &mut dyn FnMut(usize, i32, u8) -> Option<i32>,
+    stop: &mut dyn FnMut(usize, i32, Option<u8>) -> Option<(i32, bool)>,
 ) {
-    let zero = L::splat(0.0);
-    let step = L::splat(ctx.step);
-    let max = [L::splat(ctx.max[0]), L::splat(ctx.max[1]), L::splat(ctx.max[2])];
-    let (one, three) = (L::isplat(1), L::isplat(3));
-    let (row, slice) = (L::isplat(ctx.brick_row), L::isplat(ctx.brick_slice));
+    let one = L::isplat(1);
     let lane_bits = (1u64 << L::N) - 1;
     let first: [usize; V] = std::array::from_fn(|v| at + v * L::N);
     let o: [[L::F; 3]; V] = std::array::from_fn(|v| std::array::from_fn(|a| L::load(&lanes.o[a], first[v])));
@@ -690,22 +689,8 @@ pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
                 continue;
             }
             any = true;
-            // The position of sample k and its cell, as `RayWalk::at` and `Walker::at` take them.
-            let t = L::mul(L::to_float(k[v]), step);
-            let mut i = [L::isplat(0); 3];
-            for a in 0..3 {
-                let p = L::add(o[v][a], L::mul(d[v][a], t));
-                i[a] = L::to_int(L::min(L::max(p, zero), max[a]));
-            }
-            // `Bricks::index`.
-            let bricks = L::iadd(
-                L::iadd(L::shl(L::sar(i[0], 2), 6), L::imul(L::sar(i[1], 2), row)),
-                L::imul(L::sar(i[2], 2), slice),
-            );
-            let within =
-                L::ior(L::ior(L::shl(L::iand(i[2], three), 4), L::shl(L::iand(i[1], three), 2)), L::iand(i[0], three));
-            // SAFETY: clamped cells index inside the bricks; the caller pads them by 3 bytes.
-            let c = L::iand(unsafe { L::gather_bytes(ctx.codes, L::iadd(bricks, within), live[v]) }, L::isplat(0xff));
+            // SAFETY: the caller pads the codes.
+            let c = unsafe { cell_codes::<L>(ctx, &o[v], &d[v], k[v], live[v]) };
             // An empty voxel at distance ≥ 1: codes 1 ..= 127.
             let empty = L::and(L::ilt(L::isplat(0), c), L::ilt(c, L::isplat(128)));
             // `Walker::at`: j = max(((d − 1)·per_voxel − margin) >> FIXED, 0), next k = k + j + 1.
@@ -721,6 +706,8 @@ pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
         if !any {
             break;
         }
+        let mut keep: [u32; V] = std::array::from_fn(|v| L::bits(live[v]));
+        let mut ahead_lanes = [0u32; V];
         for v in 0..V {
             if stopped[v] == 0 {
                 continue;
@@ -728,22 +715,111 @@ pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
             let at = first[v];
             L::istore(k[v], &mut lanes.k, at);
             L::istore(code[v], &mut lanes.code, at);
-            let mut keep = L::bits(live[v]);
             let mut left = stopped[v];
             while left != 0 {
                 let b = left.trailing_zeros() as usize;
-                if let Some(next) = stop(at + b, lanes.k[at + b], lanes.code[at + b] as u8) {
+                if let Some((next, ahead)) = stop(at + b, lanes.k[at + b], Some(lanes.code[at + b] as u8)) {
                     lanes.k[at + b] = next;
-                    keep |= 1 << b;
+                    keep[v] |= 1 << b;
+                    ahead_lanes[v] |= (ahead as u32) << b;
+                }
+                left &= left - 1;
+            }
+        }
+        for v in 0..V {
+            if stopped[v] == 0 {
+                continue;
+            }
+            let at = first[v];
+            let mut left = ahead_lanes[v];
+            while left != 0 {
+                let b = left.trailing_zeros() as usize;
+                match stop(at + b, lanes.k[at + b], None) {
+                    Some((next, _)) => lanes.k[at + b] = next,
+                    None => keep[v] &= !(1 << b),
                 }
                 left &= left - 1;
             }
             k[v] = L::iload(&lanes.k, at);
-            live[v] = L::from_bits(keep);
+            live[v] = L::from_bits(keep[v]);
         }
     }
     for v in 0..V {
         L::istore(k[v], &mut lanes.k, first[v]);
+    }
+}
+
+/// The codes of the cells holding samples `k` of the lines `(o, d)`, in the lanes of `live` (the
+/// others read nothing and hold 0): each position as `RayWalk::at` computes it, clamped and
+/// truncated as `Walker::code_at` takes it, its byte read from the bricks.
+///
+/// # Safety
+/// Runs with `L`'s instruction set; `ctx.codes` is padded by 3 bytes.
+#[inline(always)]
+unsafe fn cell_codes<L: Lanes>(ctx: &LeapContext, o: &[L::F; 3], d: &[L::F; 3], k: L::I, live: L::M) -> L::I {
+    let three = L::isplat(3);
+    let t = L::mul(L::to_float(k), L::splat(ctx.step));
+    let mut i = [L::isplat(0); 3];
+    for a in 0..3 {
+        let p = L::add(o[a], L::mul(d[a], t));
+        i[a] = L::to_int(L::min(L::max(p, L::splat(0.0)), L::splat(ctx.max[a])));
+    }
+    // `Bricks::index`.
+    let bricks = L::iadd(
+        L::iadd(L::shl(L::sar(i[0], 2), 6), L::imul(L::sar(i[1], 2), L::isplat(ctx.brick_row))),
+        L::imul(L::sar(i[2], 2), L::isplat(ctx.brick_slice)),
+    );
+    let within = L::ior(L::ior(L::shl(L::iand(i[2], three), 4), L::shl(L::iand(i[1], three), 2)), L::iand(i[0], three));
+    // SAFETY: clamped cells index inside the bricks; the caller pads them by 3 bytes.
+    L::iand(unsafe { L::gather_bytes(ctx.codes, L::iadd(bricks, within), live) }, L::isplat(0xff))
+}
+
+/// Samples whose codes [`codes_ahead`] reads at once.
+pub(crate) const AHEAD: usize = 2 * LANES;
+
+/// The codes of the cells of one ray's samples `k .. k + AHEAD`, as [`leap`] reads them, into
+/// `out`: so that a ray in material can plan interval after interval without waiting for each
+/// code in turn. Returns false, reading nothing, when the path is not compiled in.
+pub(crate) fn codes_ahead(simd: Simd, ctx: &LeapContext, line: &RayLine, k: i32, out: &mut [i32; AHEAD]) -> bool {
+    match simd {
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2 => {
+            // SAFETY: `simd` was resolved against the running CPU's features.
+            unsafe { avx2::codes_ahead(ctx, line, k, out) };
+            true
+        }
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => {
+            // SAFETY: as above.
+            unsafe { avx512::codes_ahead(ctx, line, k, out) };
+            true
+        }
+        _ => false,
+    }
+}
+
+/// [`codes_ahead`] in vectors of `L`.
+///
+/// # Safety
+/// Runs with `L`'s instruction set; `ctx.codes` is padded by 3 bytes.
+#[inline(always)]
+pub(crate) unsafe fn codes_ahead_lanes<L: Lanes>(ctx: &LeapContext, line: &RayLine, k: i32, out: &mut [i32; AHEAD]) {
+    const STEPS: [i32; AHEAD] = {
+        let mut s = [0; AHEAD];
+        let mut j = 0;
+        while j < AHEAD {
+            s[j] = j as i32;
+            j += 1;
+        }
+        s
+    };
+    let o = [L::splat(line.o.x), L::splat(line.o.y), L::splat(line.o.z)];
+    let d = [L::splat(line.d.x), L::splat(line.d.y), L::splat(line.d.z)];
+    let all = L::from_bits(((1u64 << L::N) - 1) as u32);
+    for at in (0..AHEAD).step_by(L::N) {
+        let kv = L::iadd(L::isplat(k), L::iload(&STEPS, at));
+        // SAFETY: as the caller vouches.
+        L::istore(unsafe { cell_codes::<L>(ctx, &o, &d, kv, all) }, out, at);
     }
 }
 
