@@ -223,10 +223,16 @@ impl RayWalk<'_> {
         ahead.codes[0] as u8
     }
 
-    /// Reads the codes of samples `k .. k + AHEAD`.
+    /// Reads the codes of samples `k .. k + AHEAD` (one at a time where `simd` has no lanes).
     #[inline]
     fn read_ahead(&self, ahead: &mut Ahead, simd: Simd, ctx: &LeapContext) {
-        lanes::codes_ahead(simd, ctx, &self.line, self.k as i32, &mut ahead.codes);
+        if !lanes::codes_ahead(simd, ctx, &self.line, self.k as i32, &mut ahead.codes)
+            && let Some(w) = &self.walker
+        {
+            for (j, c) in ahead.codes.iter_mut().enumerate() {
+                *c = w.code_at(self.at(self.k + j as i64).0) as i32;
+            }
+        }
         ahead.k = self.k;
     }
 
