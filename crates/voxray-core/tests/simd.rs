@@ -263,7 +263,7 @@ fn codes_read_ahead_give_the_scalar_bytes() {
     let case = field_case([30, 26, 28], true, |x, y, z| {
         let r = ((x - 14.5).powi(2) + (y - 12.0).powi(2) + (z - 13.0).powi(2)).sqrt();
         let ripple = 0.5 + 0.5 * (x * 1.3).sin() * (y * 0.9).cos() * (z * 1.7).sin();
-        let hole = (x as usize / 3 + y as usize / 5 + z as usize / 4) % 7 == 0;
+        let hole = (x as usize / 3 + y as usize / 5 + z as usize / 4).is_multiple_of(7);
         if hole { 0.0 } else { (1.0 - r / 13.0).max(0.0) * ripple * 0.3 }
     });
     let mut segments = 0;
