@@ -314,6 +314,12 @@ pub struct RenderArgs {
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096))]
     pub dense_run: Option<u32>,
 
+    /// Cast every ray that meets the volume's box, also those that meet no cell a non-empty voxel
+    /// touches (by default methods `old` and `new` leave those out: their pixels are the
+    /// background either way). For comparisons; the image is the same.
+    #[arg(long)]
+    pub no_occupancy: bool,
+
     /// SIMD lanes for sampling: auto (the widest this CPU has), scalar, avx2 or avx512. Every path
     /// gives the same image bytes; a path the CPU lacks falls back to the next narrower one.
     /// [default: auto]

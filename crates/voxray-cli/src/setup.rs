@@ -272,6 +272,7 @@ impl Job {
                     .with_context(|| format!("unknown --simd '{s}'; must be one of: auto, scalar, avx2, avx512"))?,
             },
             dense_run: args.dense_run.unwrap_or(defaults.dense_run),
+            occupancy: !args.no_occupancy,
         };
         let encoder = parse_encoder(args.encoder.as_deref().unwrap_or("taylor"))?;
         let material = Material::default();

@@ -152,6 +152,31 @@ impl PixelRays {
         Some([(sx + 1.0) * 0.5 * self.width - 0.5, (1.0 - sy) * 0.5 * self.height - 0.5])
     }
 
+    /// [`PixelRays::project`] of the points `m·c + offset` for index-space points `c`, prepared so
+    /// that the corners of many boxes project quickly ([`BoxProjector::rect`]).
+    pub fn box_projector(&self, m: DMat3, offset: DVec3) -> BoxProjector {
+        // View coordinates (right, up, forward) of m·c + offset − eye.
+        let view = DMat3::from_cols(self.right, self.up, self.forward).transpose();
+        let (sx, sy) = (0.5 * self.width / (self.half * self.aspect), 0.5 * self.height / self.half);
+        BoxProjector {
+            linear: view * m,
+            offset: view * (offset - self.eye),
+            scale: [sx, -sy],
+            center: [0.5 * self.width - 0.5, 0.5 * self.height - 0.5],
+            perspective: self.perspective,
+        }
+    }
+
+    /// Distance of `x` along the view axis from the eye (its depth, which the clipping planes cut).
+    pub fn depth(&self, x: DVec3) -> f64 {
+        (x - self.eye).dot(self.forward)
+    }
+
+    /// The near clipping plane's depth.
+    pub fn near(&self) -> f64 {
+        self.near
+    }
+
     /// The ray through pixel centre `(px + 0.5, py + 0.5)` (row 0 at the top), with its clipping
     /// range `[t_near, t_far]` along it.
     pub fn ray(&self, px: usize, py: usize) -> Ray {
@@ -168,6 +193,50 @@ impl PixelRays {
         // Clipping planes are distances along the view axis; convert to distances along the ray.
         let cos = dir.dot(f).max(1e-12);
         Ray { origin, dir, t_near: self.near / cos, t_far: self.far / cos }
+    }
+}
+
+/// Projects the corners of boxes given in the coordinates of an affine map into pixels
+/// ([`PixelRays::box_projector`]): the same values as [`PixelRays::project`] up to rounding.
+#[derive(Clone, Copy, Debug)]
+pub struct BoxProjector {
+    linear: DMat3,
+    offset: DVec3,
+    scale: [f64; 2],
+    center: [f64; 2],
+    perspective: bool,
+}
+
+impl BoxProjector {
+    /// The rectangle `[x0, x1, y0, y1]` (pixel units) spanned by the projections of the box
+    /// `lo ..= hi`'s corners, or `None` where a corner is at or behind a perspective eye.
+    pub fn rect(&self, lo: DVec3, hi: DVec3) -> Option<[f64; 4]> {
+        let base = self.linear * lo + self.offset;
+        let edge = [
+            self.linear.x_axis * (hi.x - lo.x),
+            self.linear.y_axis * (hi.y - lo.y),
+            self.linear.z_axis * (hi.z - lo.z),
+        ];
+        let mut r = [f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY];
+        for k in 0..8 {
+            let mut v = base;
+            for (a, e) in edge.iter().enumerate() {
+                if k >> a & 1 != 0 {
+                    v += *e;
+                }
+            }
+            let inv = if self.perspective {
+                if v.z <= 1e-9 {
+                    return None;
+                }
+                1.0 / v.z
+            } else {
+                1.0
+            };
+            let (x, y) = (v.x * inv * self.scale[0] + self.center[0], v.y * inv * self.scale[1] + self.center[1]);
+            r = [r[0].min(x), r[1].max(x), r[2].min(y), r[3].max(y)];
+        }
+        r.iter().all(|c| c.is_finite()).then_some(r)
     }
 }
 

@@ -162,6 +162,73 @@ proptest! {
     }
 }
 
+/// Three small blobs far apart in a 70 × 62 × 52 volume, so that most blocks of cells are empty.
+fn sparse_blobs() -> OpacityVolume {
+    let dims = [70, 62, 52];
+    let blobs =
+        [(DVec3::new(9.0, 10.0, 8.0), 3.5), (DVec3::new(58.0, 50.0, 41.0), 4.0), (DVec3::new(52.0, 12.0, 40.0), 2.5)];
+    let mut op = Vec::with_capacity(dims.iter().product());
+    for z in 0..dims[2] {
+        for y in 0..dims[1] {
+            for x in 0..dims[0] {
+                let p = DVec3::new(x as f64, y as f64, z as f64);
+                let a = blobs.iter().map(|&(c, r)| (1.0 - p.distance(c) / r).max(0.0)).fold(0.0, f64::max);
+                op.push((a * 0.6 * OPACITY_ONE as f64) as u16);
+            }
+        }
+    }
+    OpacityVolume::from_parts(dims, op, color())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    /// The rays the occupancy footprint leaves out meet only opacity 0: with it on, methods `old`
+    /// and `new` give the bytes and samples they give with it off, for any view — the eye far,
+    /// near, or inside the volume (where there is no footprint to take) — and cast no more rays.
+    #[test]
+    fn the_occupancy_footprint_changes_no_pixel(
+        az in 0.0f64..360.0, el in -80.0f64..80.0, perspective in any::<bool>(), zoom in 0.5f64..6.0,
+        new in any::<bool>(), ert in prop_oneof![Just(1.0), 0.3f64..0.99],
+    ) {
+        let o = sparse_blobs();
+        let coding = Coding::build(&o, Encoder::Taylor, 0.015);
+        let method = if new { Method::New } else { Method::Old };
+        let on = scene(&o, &coding, settings(method, ert));
+        let off = scene(&o, &coding, RenderSettings { occupancy: false, ..settings(method, ert) });
+        let p = if perspective { Projection::Perspective { fov_y_deg: 30.0 } } else { Projection::Orthographic { height: 1.0 } };
+        let cam = Camera::orbit(on.center(), on.radius(), az, el, zoom, p);
+        let (a, b) = (render(&on, &cam, 120, 100), render(&off, &cam, 120, 100));
+        prop_assert!(a.image == b.image, "the occupancy footprint changed the image");
+        prop_assert_eq!(a.stats.samples, b.stats.samples);
+        prop_assert!(a.stats.rays_hit <= b.stats.rays_hit);
+    }
+}
+
+/// And it does leave rays out: from outside, most of the box's rays pass between the blobs.
+#[test]
+fn the_occupancy_footprint_leaves_out_rays_that_meet_nothing() {
+    let o = sparse_blobs();
+    let coding = Coding::build(&o, Encoder::Taylor, 0.015);
+    for method in [Method::Old, Method::New] {
+        let on = scene(&o, &coding, settings(method, 0.95));
+        let off = scene(&o, &coding, RenderSettings { occupancy: false, ..settings(method, 0.95) });
+        let cam = camera(&on, 30.0, 20.0, true);
+        let (a, b) = (render(&on, &cam, 64, 64), render(&off, &cam, 64, 64));
+        assert_eq!(a.image, b.image);
+        assert!(
+            a.stats.rays_hit * 2 < b.stats.rays_hit,
+            "{}: {} rays cast of the {} that meet the box",
+            method.name(),
+            a.stats.rays_hit,
+            b.stats.rays_hit
+        );
+        // The reference takes every sample of every ray: no footprint.
+        let r = scene(&o, &coding, settings(Method::Reference, 0.95));
+        assert_eq!(render(&r, &cam, 64, 64).stats.rays_hit, b.stats.rays_hit);
+    }
+}
+
 #[test]
 fn leaping_is_bit_exact_on_the_phantom() {
     let v = phantom::shepp_logan(64);

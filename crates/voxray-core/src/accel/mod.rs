@@ -13,6 +13,7 @@
 //! them is exact (see [`intervals`]); a non-empty voxel's distance never exceeds its distance to the
 //! nearest empty voxel (0 means no coherence).
 
+pub mod blocks;
 pub mod edc;
 pub mod intervals;
 pub mod minmax;
@@ -23,6 +24,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::transfer::OpacityVolume;
+use blocks::Blocks;
 use minmax::{INF, transform_3d};
 
 /// Revision of what a coding array holds: raised whenever an encoder or the meaning of a code
@@ -158,6 +160,8 @@ pub struct Coding {
     dims: [usize; 3],
     bricks: Bricks,
     bricked: Vec<u8>,
+    /// The live blocks of cells, from the codes.
+    blocks: Blocks,
     encoder: Encoder,
     bound: f64,
     stats: EncodeStats,
@@ -220,7 +224,8 @@ impl Coding {
     fn assemble(dims: [usize; 3], codes: Vec<u8>, encoder: Encoder, bound: f64, stats: EncodeStats) -> Coding {
         let bricks = Bricks::new(dims);
         let bricked = bricks.brick(&codes, dims);
-        Coding { dims, bricks, bricked, encoder, bound, stats }
+        let blocks = Blocks::from_codes(&codes, dims);
+        Coding { dims, bricks, bricked, blocks, encoder, bound, stats }
     }
 
     /// Reassembles a coding array from stored parts (the encoding cache), checking sizes.
@@ -249,6 +254,10 @@ impl Coding {
     /// The codes in [`Bricks`] layout (with [`Bricks::PAD`] bytes after them), and the layout.
     pub fn bricked(&self) -> (&[u8], Bricks) {
         (&self.bricked, self.bricks)
+    }
+    /// Which blocks of cells can give a sample non-zero opacity.
+    pub fn blocks(&self) -> &Blocks {
+        &self.blocks
     }
     /// The encoder that made the coherence distances.
     pub fn encoder(&self) -> Encoder {

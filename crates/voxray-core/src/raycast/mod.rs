@@ -20,6 +20,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::accel::Coding;
+use crate::accel::blocks::Blocks;
 pub use crate::accel::intervals::Method;
 use crate::camera::{Camera, PixelRays, Placement, Ray};
 use crate::image::{Image, luminance};
@@ -56,6 +57,10 @@ pub struct RenderSettings {
     /// so `old` stays bit-identical to `reference` for any value; `new` takes fewer segments.
     #[serde(default = "default_dense_run")]
     pub dense_run: u32,
+    /// Leave out the rays that meet no cell a non-empty voxel touches (methods `old` and `new`;
+    /// their pixels are the background either way): on by default, off to compare.
+    #[serde(default = "default_occupancy")]
+    pub occupancy: bool,
 }
 
 /// [`RenderSettings::dense_run`]'s default: half a batch of lanes, measured best on the BENCH.md
@@ -64,6 +69,10 @@ pub const DEFAULT_DENSE_RUN: u32 = 8;
 
 fn default_dense_run() -> u32 {
     DEFAULT_DENSE_RUN
+}
+
+fn default_occupancy() -> bool {
+    true
 }
 
 /// How a coherent segment is composited (SPEC §6, future direction 1).
@@ -100,6 +109,7 @@ impl Default for RenderSettings {
             segments: SegmentMode::Loop,
             simd: Simd::Auto,
             dense_run: DEFAULT_DENSE_RUN,
+            occupancy: true,
         }
     }
 }
@@ -179,6 +189,8 @@ pub struct Scene<'a> {
     radius_in_scene: f64,
     /// The corners of the volume's box in the scene.
     corners: [DVec3; 8],
+    /// Linear part and offset of the scene position of an index-space point.
+    scene_from_index: (DMat3, DVec3),
     shader: Shader,
     settings: RenderSettings,
 }
@@ -205,13 +217,14 @@ impl<'a> Scene<'a> {
         let index_from_scene = scene_from_index.inverse();
         let offset = -(index_from_scene * (scene_from_world * geometry.origin + scene_offset));
         let center_in_scene = scene_from_world * center_in_world + scene_offset;
+        let scene_offset_of_index = scene_from_world * geometry.origin + scene_offset;
         let corners: [DVec3; 8] = std::array::from_fn(|k| {
             let c = DVec3::new(
                 if k & 1 != 0 { extent.x } else { 0.0 },
                 if k & 2 != 0 { extent.y } else { 0.0 },
                 if k & 4 != 0 { extent.z } else { 0.0 },
             );
-            scene_from_index * c + (scene_from_world * geometry.origin + scene_offset)
+            scene_from_index * c + scene_offset_of_index
         });
         let radius_in_scene = corners.iter().map(|c| c.distance(center_in_scene)).fold(0.0, f64::max);
         let m = index_from_scene.as_mat3();
@@ -224,6 +237,7 @@ impl<'a> Scene<'a> {
             center_in_scene,
             radius_in_scene,
             corners,
+            scene_from_index: (scene_from_index, scene_offset_of_index),
             shader: Shader::new(lights, material, center_in_scene),
             settings,
         }
@@ -327,6 +341,84 @@ fn convex_hull(mut points: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
     hull
 }
 
+/// The pixels of the footprint whose rays may meet a live block of cells ([`Blocks`]): a bit per
+/// pixel, row after row. Every other ray's samples all have opacity 0, so its pixel is the
+/// background, as a ray that misses the box gives it; such rays are not cast. Only where a walk by
+/// the coding array is asked for (methods `old` and `new`: the reference takes every sample), and
+/// only where every block it projects lies in front of the eye (`None` otherwise, as in the inner
+/// view). Each block's box of sample positions, half a voxel wider for rounding, projects into the
+/// convex hull of its corners' projections, which lies in the rectangle they span; a pixel of
+/// margin more. When the whole volume lies beyond the near plane, a ray enters the live blocks
+/// from outside them, so the blocks on their boundary suffice ([`Blocks::surface`]).
+fn occupancy(scene: &Scene, pixels: &PixelRays, width: usize, height: usize) -> Option<Occupied> {
+    const PAD: f64 = 0.5;
+    const MARGIN: f64 = 1.0;
+    let coding = scene.coding.filter(|_| scene.settings.method != Method::Reference && scene.settings.occupancy)?;
+    let blocks = coding.blocks();
+    let dims = scene.opacity.dims();
+    let (m, offset) = scene.scene_from_index;
+    let outside = scene.corners.iter().all(|&c| pixels.depth(c) > pixels.near());
+    let list = if outside { blocks.surface() } else { blocks.live() };
+    let words = width.div_ceil(64);
+    let project = pixels.box_projector(m, offset);
+    // Blocks in chunks over the threads, each into a mask of its own, OR-ed together.
+    let mark = |mut bits: Vec<u64>, blocks: &[[u32; 3]]| -> Option<Vec<u64>> {
+        for &b in blocks {
+            let (lo, hi) = Blocks::bounds(b, dims);
+            let [x0, x1, y0, y1] =
+                project.rect(DVec3::from(lo) - DVec3::splat(PAD), DVec3::from(hi) + DVec3::splat(PAD))?;
+            // Pixels from ⌊a⌋ − MARGIN to ⌈b⌉ + MARGIN, by truncations one pixel wider (baseline
+            // x86-64 has no rounding instruction: `floor` would be a call).
+            let span = |a: f64, b: f64, n: usize| {
+                let clamp = |v: f64| v.clamp(0.0, n as f64) as usize;
+                clamp(a - MARGIN - 1.0)..clamp(b + MARGIN + 2.0)
+            };
+            let xs = span(x0, x1, width);
+            if xs.is_empty() {
+                continue;
+            }
+            // The words of the columns `xs`: the first and last partly, those between wholly.
+            let (wa, wb) = (xs.start / 64, (xs.end - 1) / 64);
+            let (low, high) = (!0u64 << (xs.start % 64), !0u64 >> (63 - (xs.end - 1) % 64));
+            for y in span(y0, y1, height) {
+                let row = &mut bits[y * words..][..words];
+                if wa == wb {
+                    row[wa] |= low & high;
+                } else {
+                    row[wa] |= low;
+                    row[wa + 1..wb].fill(!0);
+                    row[wb] |= high;
+                }
+            }
+        }
+        Some(bits)
+    };
+    let chunk = list.len().div_ceil(rayon::current_num_threads()).max(256);
+    let bits = list.par_chunks(chunk).map(|blocks| mark(vec![0u64; words * height], blocks)).reduce(
+        || Some(vec![0u64; words * height]),
+        |a, b| {
+            let (mut a, b) = (a?, b?);
+            a.iter_mut().zip(&b).for_each(|(x, y)| *x |= y);
+            Some(a)
+        },
+    )?;
+    Some(Occupied { words, bits })
+}
+
+/// A bit per pixel ([`occupancy`]).
+struct Occupied {
+    words: usize,
+    bits: Vec<u64>,
+}
+
+impl Occupied {
+    /// Whether pixel `(x, y)`'s ray is cast.
+    #[inline]
+    fn has(&self, x: usize, y: usize) -> bool {
+        self.bits[y * self.words + x / 64] >> (x % 64) & 1 != 0
+    }
+}
+
 /// Renders `scene` seen by `camera` into a `width × height` image.
 pub fn render(scene: &Scene, camera: &Camera, width: usize, height: usize) -> Frame {
     render_with_progress(scene, camera, width, height, &|_, _| {})
@@ -348,7 +440,7 @@ pub fn resample_bound(scene: &Scene, camera: &Camera, width: usize, height: usiz
         .map_init(march::Scratch::default, |scratch, band| {
             let (y0, y1) = (band * GROUP_ROWS, (band * GROUP_ROWS + GROUP_ROWS).min(height));
             let (mut n, mut sum) = (0u64, 0.0f32);
-            band_groups(&pixels, &spans[y0..y1], y0, |rays, _| {
+            band_groups(&pixels, &spans[y0..y1], None, y0, |rays, _| {
                 let (k, s) = if kernel.simd() == Simd::Scalar {
                     rays.iter().map(|r| kernel.resample_ray(r, scratch)).fold((0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1))
                 } else {
@@ -370,11 +462,13 @@ thread_local! {
 }
 
 /// Casts the rays of the band of rows from `y0` whose pixels are `px`, each row at the columns of
-/// its span, into `px`.
+/// its span that `occupied` (where there is one) keeps, into `px`.
+#[allow(clippy::too_many_arguments)]
 fn cast_band(
     kernel: &march::Kernel,
     pixels: &PixelRays,
     spans: &[[usize; 2]],
+    occupied: Option<&Occupied>,
     y0: usize,
     width: usize,
     px: &mut [[f32; 4]],
@@ -382,7 +476,7 @@ fn cast_band(
 ) {
     if kernel.simd() == Simd::Scalar {
         for (y, [a, b]) in span_rows(spans, y0) {
-            for x in a..b {
+            for x in (a..b).filter(|&x| occupied.is_none_or(|o| o.has(x, y))) {
                 px[(y - y0) * width + x] = kernel.cast_one(&pixels.ray(x, y), stats);
             }
         }
@@ -391,12 +485,10 @@ fn cast_band(
     SCRATCH.with_borrow_mut(|scratch| {
         scratch.start_band();
         let mut out = [[0.0f32; 4]; march::GROUP];
-        band_groups(pixels, spans, y0, |rays, cuts| {
+        band_groups(pixels, spans, occupied, y0, |rays, at| {
             kernel.cast_group(rays, stats, scratch, &mut out[..rays.len()]);
-            let mut at = 0;
-            for (y, xs) in cuts {
-                px[(y - y0) * width + xs.start..][..xs.len()].copy_from_slice(&out[at..at + xs.len()]);
-                at += xs.len();
+            for (&(y, x), p) in at.iter().zip(&out) {
+                px[(y - y0) * width + x] = *p;
             }
         });
     });
@@ -407,35 +499,36 @@ fn span_rows(spans: &[[usize; 2]], y0: usize) -> impl Iterator<Item = (usize, [u
     spans.iter().enumerate().filter(|(_, [a, b])| a < b).map(move |(r, &s)| (y0 + r, s))
 }
 
-/// The groups of rays of the band of rows from `y0` (each row at the columns of its span): the
-/// band's rows at one `TILE`-wide range of columns, left to right. Calls `each(rays, cuts)` with
-/// a group's rays, row after row, and each of its rows with the columns it has in the group.
+/// The groups of rays of the band of rows from `y0` (each row at the columns of its span that
+/// `occupied`, where there is one, keeps): the band's rows at one `TILE`-wide range of columns,
+/// left to right. Calls `each(rays, at)` with a group's rays, row after row, and each ray's pixel
+/// `(y, x)`.
 fn band_groups(
     pixels: &PixelRays,
     spans: &[[usize; 2]],
+    occupied: Option<&Occupied>,
     y0: usize,
-    mut each: impl FnMut(&[Ray], &[(usize, std::ops::Range<usize>)]),
+    mut each: impl FnMut(&[Ray], &[(usize, usize)]),
 ) {
     let rows = || span_rows(spans, y0);
     let (Some(first), Some(last)) = (rows().map(|(_, [a, _])| a).min(), rows().map(|(_, [_, b])| b).max()) else {
         return;
     };
     let mut rays = Vec::with_capacity(march::GROUP);
-    let mut cuts = Vec::with_capacity(GROUP_ROWS);
+    let mut at = Vec::with_capacity(march::GROUP);
     let mut x = first;
     while x < last {
         let end = (x - x % TILE + TILE).min(last);
         rays.clear();
-        cuts.clear();
+        at.clear();
         for (y, [a, b]) in rows() {
-            let xs = a.max(x)..b.min(end);
-            if !xs.is_empty() {
-                rays.extend(xs.clone().map(|x| pixels.ray(x, y)));
-                cuts.push((y, xs));
+            for x in (a.max(x)..b.min(end)).filter(|&x| occupied.is_none_or(|o| o.has(x, y))) {
+                rays.push(pixels.ray(x, y));
+                at.push((y, x));
             }
         }
         if !rays.is_empty() {
-            each(&rays, &cuts);
+            each(&rays, &at);
         }
         x = end;
     }
@@ -453,7 +546,9 @@ pub fn render_with_progress(
     let kernel = march::Kernel::new(scene);
     let pixels = camera.pixels(width, height);
     let spans = footprint(scene, &pixels, width, height);
-    // Pixels outside the footprint miss the volume: background, without a ray.
+    let occupied = occupancy(scene, &pixels, width, height);
+    // Pixels outside the footprint miss the volume, and those outside the occupied blocks' meet
+    // only opacity 0: background, without a ray.
     let mut image = Image::filled(width, height, kernel.miss());
     let bands = height.div_ceil(GROUP_ROWS);
     let done = AtomicUsize::new(0);
@@ -467,7 +562,7 @@ pub fn render_with_progress(
         .map(|(band, px)| {
             let (y0, y1) = (band * GROUP_ROWS, (band * GROUP_ROWS + GROUP_ROWS).min(height));
             let mut stats = Stats::default();
-            cast_band(&kernel, &pixels, &spans[y0..y1], y0, width, px, &mut stats);
+            cast_band(&kernel, &pixels, &spans[y0..y1], occupied.as_ref(), y0, width, px, &mut stats);
             // Every pixel is a ray cast (`begin` counted those in the spans).
             stats.rays = px.len() as u64;
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, bands);
