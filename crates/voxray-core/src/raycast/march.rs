@@ -115,6 +115,14 @@ enum Event {
         s1: u8,
         n: i64,
     },
+    /// Prepared coherent segments from each lane `i` of `from .. to` to lane `i + 1`, one after
+    /// the other (each starts at the last one's end), of `Batch::segments[i]` sub-samples;
+    /// `fresh`: whether lane `from` is met here for the first time.
+    Segments {
+        from: u8,
+        to: u8,
+        fresh: bool,
+    },
 }
 
 /// Rays walked side by side by [`Kernel::cast_group`]: one per walker lane.
@@ -201,6 +209,12 @@ impl Events {
     fn push(&mut self, e: Event) {
         self.list[self.n] = e;
         self.n += 1;
+    }
+
+    /// The last event pushed.
+    #[inline]
+    fn last_mut(&mut self) -> Option<&mut Event> {
+        self.n.checked_sub(1).map(|i| &mut self.list[i])
     }
 }
 
@@ -292,11 +306,18 @@ impl RayWalk<'_> {
             Interval::Coherent { end } => {
                 let s0 = start(batch, self.last_end);
                 let s1 = batch.push(end) as u8;
-                // Marked for the lanes, which prepare it where the kernel has them do so.
-                if let Some(i) = prepared(s0, s1, end - k) {
-                    batch.mark_segment(i as usize, (end - k) as i32);
+                // Marked for the lanes, which prepare it where the kernel has them do so; a run of
+                // them, each from the last one's end, is one event.
+                match prepared(s0, s1, end - k) {
+                    Some(i) => {
+                        batch.mark_segment(i as usize, (end - k) as i32);
+                        match events.last_mut() {
+                            Some(Event::Segments { to, .. }) if *to == i => *to = s1,
+                            _ => events.push(Event::Segments { from: i, to: s1, fresh: matches!(s0, Slot::Fresh(_)) }),
+                        }
+                    }
+                    None => events.push(Event::Segment { s0, s1, n: end - k }),
                 }
-                events.push(Event::Segment { s0, s1, n: end - k });
                 self.last_end = Some((end, Slot::Fresh(s1)));
                 self.k = end;
             }
@@ -783,7 +804,7 @@ impl<'a> Kernel<'a> {
     fn composite_batch(
         &self,
         walk: &mut RayWalk,
-        events: &Events,
+        (events, segments): (&Events, &[i32; WIDE]),
         out: &Evaluated,
         off: usize,
         stats: &mut Stats,
@@ -827,15 +848,30 @@ impl<'a> Kernel<'a> {
                 Event::Segment { s0, s1, n } => {
                     stats.segments += 1;
                     stats.composited += n as u64;
-                    if let Some(i) = prepared(s0, s1, n).filter(|_| self.seg_tint.is_some()) {
-                        let i = i as usize + off;
-                        count(s0, out.alpha[i], stats);
-                        count(Slot::Fresh(s1), out.alpha[i + 1], stats);
-                        self.composite_prepared(&mut walk.acc, out, i, n)
-                    } else {
-                        let (a, b) = (take(s0, stats), take(Slot::Fresh(s1), stats));
-                        self.composite_segment(&mut walk.acc, &a, &b, n)
+                    let (a, b) = (take(s0, stats), take(Slot::Fresh(s1), stats));
+                    self.composite_segment(&mut walk.acc, &a, &b, n)
+                }
+                Event::Segments { from, to, fresh } => {
+                    let mut done = false;
+                    for i in from..to {
+                        let s0 = if i == from && fresh { Slot::Fresh(i) } else { Slot::Reused(i) };
+                        let n = segments[i as usize] as i64;
+                        stats.segments += 1;
+                        stats.composited += n as u64;
+                        done = if self.seg_tint.is_some() {
+                            let l = i as usize + off;
+                            count(s0, out.alpha[l], stats);
+                            count(Slot::Fresh(i + 1), out.alpha[l + 1], stats);
+                            self.composite_prepared(&mut walk.acc, out, l, n)
+                        } else {
+                            let (a, b) = (take(s0, stats), take(Slot::Fresh(i + 1), stats));
+                            self.composite_segment(&mut walk.acc, &a, &b, n)
+                        };
+                        if done {
+                            break;
+                        }
                     }
+                    done
                 }
             };
             if done {
@@ -857,7 +893,7 @@ impl<'a> Kernel<'a> {
     fn finish_batch(
         &self,
         walk: &mut Option<RayWalk<'a>>,
-        events: &Events,
+        planned: &Planned,
         out: &Evaluated,
         off: usize,
         stats: &mut Stats,
@@ -866,7 +902,7 @@ impl<'a> Kernel<'a> {
         let w = walk.as_mut()?;
         let first = std::mem::replace(&mut w.fresh, false);
         w.cap = LANES;
-        let finished = self.composite_batch(w, events, out, off, stats);
+        let finished = self.composite_batch(w, (&planned.events, &planned.batch.segments), out, off, stats);
         if finished {
             *pixel = self.pixel(&w.acc);
             *walk = None;
@@ -1209,7 +1245,7 @@ impl<'a> Kernel<'a> {
         }
         self.evaluate(&scratch[first].batch, out);
         for (r, off) in [Some((first, 0)), second.map(|b| (b, off))].into_iter().flatten() {
-            if let Some(done) = self.finish_batch(&mut walks[r], &scratch[r].events, out, off, stats, &mut pixels[r]) {
+            if let Some(done) = self.finish_batch(&mut walks[r], &scratch[r], out, off, stats, &mut pixels[r]) {
                 firsts[!done as usize] += 1;
             }
         }
