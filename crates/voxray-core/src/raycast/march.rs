@@ -110,6 +110,8 @@ enum Event {
         from: u8,
         to: u8,
     },
+    /// A coherent segment of `n` sub-samples from `s0` to lane `s1` that the lanes do not prepare
+    /// (from the carried sample, or longer than [`SEGMENT`]).
     Segment {
         s0: Slot,
         s1: u8,
