@@ -106,25 +106,14 @@ enum Event {
     /// One dense sample.
     Dense(Slot),
     /// Dense samples in the consecutive fresh lanes `from .. to`.
-    Run {
-        from: u8,
-        to: u8,
-    },
+    Run { from: u8, to: u8 },
     /// A coherent segment of `n` sub-samples from `s0` to lane `s1` that the lanes do not prepare
     /// (from the carried sample, or longer than [`SEGMENT`]).
-    Segment {
-        s0: Slot,
-        s1: u8,
-        n: i64,
-    },
+    Segment { s0: Slot, s1: u8, n: i64 },
     /// Prepared coherent segments from each lane `i` of `from .. to` to lane `i + 1`, one after
     /// the other (each starts at the last one's end), of `Batch::segments[i]` sub-samples;
     /// `fresh`: whether lane `from` is met here for the first time.
-    Segments {
-        from: u8,
-        to: u8,
-        fresh: bool,
-    },
+    Segments { from: u8, to: u8, fresh: bool },
 }
 
 /// Rays walked side by side by [`Kernel::cast_group`]: one per walker lane.

@@ -215,9 +215,9 @@ impl<'a> Scene<'a> {
         // scene = S·(origin + W·index) + s  ⇒  index = (S·W)⁻¹ · (scene − S·origin − s)
         let scene_from_index: DMat3 = scene_from_world * world_from_index;
         let index_from_scene = scene_from_index.inverse();
-        let offset = -(index_from_scene * (scene_from_world * geometry.origin + scene_offset));
-        let center_in_scene = scene_from_world * center_in_world + scene_offset;
         let scene_offset_of_index = scene_from_world * geometry.origin + scene_offset;
+        let offset = -(index_from_scene * scene_offset_of_index);
+        let center_in_scene = scene_from_world * center_in_world + scene_offset;
         let corners: [DVec3; 8] = std::array::from_fn(|k| {
             let c = DVec3::new(
                 if k & 1 != 0 { extent.x } else { 0.0 },
@@ -475,11 +475,11 @@ fn cast_band(
     stats: &mut Stats,
 ) {
     if kernel.simd() == Simd::Scalar {
-        for (y, [a, b]) in span_rows(spans, y0) {
-            for x in (a..b).filter(|&x| occupied.is_none_or(|o| o.has(x, y))) {
-                px[(y - y0) * width + x] = kernel.cast_one(&pixels.ray(x, y), stats);
+        band_groups(pixels, spans, occupied, y0, |rays, at| {
+            for (ray, &(y, x)) in rays.iter().zip(at) {
+                px[(y - y0) * width + x] = kernel.cast_one(ray, stats);
             }
-        }
+        });
         return;
     }
     SCRATCH.with_borrow_mut(|scratch| {
@@ -494,11 +494,6 @@ fn cast_band(
     });
 }
 
-/// The rows of the band from `y0` that have rays to cast, each with its span of columns.
-fn span_rows(spans: &[[usize; 2]], y0: usize) -> impl Iterator<Item = (usize, [usize; 2])> + '_ {
-    spans.iter().enumerate().filter(|(_, [a, b])| a < b).map(move |(r, &s)| (y0 + r, s))
-}
-
 /// The groups of rays of the band of rows from `y0` (each row at the columns of its span that
 /// `occupied`, where there is one, keeps): the band's rows at one `TILE`-wide range of columns,
 /// left to right. Calls `each(rays, at)` with a group's rays, row after row, and each ray's pixel
@@ -510,7 +505,8 @@ fn band_groups(
     y0: usize,
     mut each: impl FnMut(&[Ray], &[(usize, usize)]),
 ) {
-    let rows = || span_rows(spans, y0);
+    // The rows that have rays to cast, each with its span of columns.
+    let rows = || spans.iter().enumerate().filter(|(_, [a, b])| a < b).map(|(r, &s)| (y0 + r, s));
     let (Some(first), Some(last)) = (rows().map(|(_, [a, _])| a).min(), rows().map(|(_, [_, b])| b).max()) else {
         return;
     };

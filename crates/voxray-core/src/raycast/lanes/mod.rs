@@ -815,7 +815,7 @@ pub(crate) unsafe fn codes_ahead_lanes<L: Lanes>(ctx: &LeapContext, line: &RayLi
     };
     let o = [L::splat(line.o.x), L::splat(line.o.y), L::splat(line.o.z)];
     let d = [L::splat(line.d.x), L::splat(line.d.y), L::splat(line.d.z)];
-    let all = L::from_bits(((1u64 << L::N) - 1) as u32);
+    let all = L::from_bits(low_lanes(L::N));
     for at in (0..AHEAD).step_by(L::N) {
         let kv = L::iadd(L::isplat(k), L::iload(&STEPS, at));
         // SAFETY: as the caller vouches.
