@@ -2,6 +2,10 @@
 //!
 //! Invariant: shading is a pure function of the sample (normal, position, view direction); where the
 //! gradient is zero the diffuse and specular terms are zero, and every result is finite.
+//!
+//! A specular term below 2⁻¹⁰⁰ is taken as zero: `V·R` must exceed [`Shader::specular_floor`]. Its
+//! powers would otherwise fall into the subnormal floats, whose arithmetic this CPU runs up to a
+//! hundred times slower, for light no image can show.
 
 use glam::{DVec3, Vec3};
 use serde::{Deserialize, Serialize};
@@ -64,6 +68,10 @@ pub(crate) struct Shader {
     pub kd: f32,
     pub ks: f32,
     pub shininess: f32,
+    /// `V·R` at and below which the specular term is zero: `2^(−100 / shininess)`, so that
+    /// `(V·R)^shininess` and every power repeated squaring takes on the way stay at or above
+    /// 2⁻¹⁰⁰ (0 for a shininess of 0 or less, whose powers do not fall).
+    pub specular_floor: f32,
 }
 
 /// The two terms a sample's colour is made of: `(ambient + diffuse)` multiplies the material colour,
@@ -99,6 +107,7 @@ impl Shader {
             kd: material.diffuse as f32,
             ks: material.specular as f32,
             shininess: material.shininess as f32,
+            specular_floor: specular_floor(material.shininess as f32),
         }
     }
 
@@ -115,13 +124,16 @@ impl Shader {
     fn specular_power(&self, x: f32) -> f32 {
         match self.whole_power() {
             Some(mut e) => {
+                // Squared only while a bit is left, so no power beyond `x^e` is taken.
                 let (mut base, mut acc) = (x, 1.0f32);
                 while e > 0 {
                     if e & 1 == 1 {
                         acc *= base;
                     }
-                    base *= base;
                     e >>= 1;
+                    if e > 0 {
+                        base *= base;
+                    }
                 }
                 acc
             }
@@ -157,13 +169,18 @@ impl Shader {
                 diffuse += intensity * (self.kd * ndl);
                 let r = n * (2.0 * ndl) - to_light;
                 let vdr = view.dot(r);
-                if vdr > 0.0 {
+                if vdr > self.specular_floor {
                     specular += intensity * (self.ks * self.specular_power(vdr));
                 }
             }
         }
         Shading { diffuse, specular }
     }
+}
+
+/// [`Shader::specular_floor`] for a specular exponent.
+fn specular_floor(shininess: f32) -> f32 {
+    if shininess > 0.0 { (-100.0 / f64::from(shininess)).exp2() as f32 } else { 0.0 }
 }
 
 #[cfg(test)]
@@ -188,6 +205,41 @@ mod tests {
         let sh = headlight();
         for x in [0.0f32, 0.3, 0.77, 0.999, 1.0] {
             assert!((sh.specular_power(x) - x.powf(20.0)).abs() < 1e-6, "{x}");
+        }
+    }
+
+    /// Above the floor the specular term is a normal float of at least `ks·2⁻¹⁰¹`, and so is every
+    /// power repeated squaring takes on the way; at and below it the term is zero.
+    #[test]
+    fn the_specular_term_stays_out_of_the_subnormals() {
+        let light = Light::Directional { towards: [0.0, 0.0, 1.0], color: [1.0; 3] };
+        for shininess in [1.0, 7.0, 20.0, 64.0, 128.0, 37.5, 300.0] {
+            let sh = Shader::new(&[light], &Material { shininess, ..Material::default() }, DVec3::ZERO);
+            let floor = sh.specular_floor;
+            assert!(floor > 0.0 && floor < 1.0, "{shininess}: {floor}");
+            let least = (-101.0f32).exp2();
+            let above = f32::from_bits(floor.to_bits() + 1);
+            assert!(sh.specular_power(above) >= least, "{shininess}");
+            if let Some(e) = sh.whole_power() {
+                // Every power 2^j up to the exponent's highest bit, as the squaring takes them.
+                let mut base = above;
+                for _ in 1..(u32::BITS - e.leading_zeros()) {
+                    base *= base;
+                    assert!(base >= least, "{shininess}");
+                }
+            }
+            // The normal +z reflects the light into +z; the view at angle θ has V·R = cos θ.
+            for i in 0..=2000 {
+                let t = i as f32 / 2000.0 * std::f32::consts::FRAC_PI_2;
+                let view = Vec3::new(t.sin(), 0.0, t.cos());
+                let s = sh.shade(Vec3::new(0.0, 0.0, -1.0), Vec3::ZERO, view).specular.x;
+                let vdr = view.dot(Vec3::Z);
+                if vdr > floor {
+                    assert!(s >= sh.ks * least, "{shininess} at {vdr}: {s}");
+                } else {
+                    assert_eq!(s, 0.0, "{shininess} at {vdr}");
+                }
+            }
         }
     }
 

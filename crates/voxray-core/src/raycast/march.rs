@@ -406,9 +406,24 @@ impl Accumulator {
     fn add_shaded(&mut self, a: f32, shaded: Vec3A) {
         let w = self.transparency * a;
         self.color += shaded * w;
-        self.transparency *= 1.0 - a;
+        self.attenuate(1.0 - a);
+    }
+
+    /// `T ← T·f`, and 0 below [`OPAQUE_BELOW`].
+    #[inline(always)]
+    fn attenuate(&mut self, f: f32) {
+        self.transparency *= f;
+        if self.transparency < OPAQUE_BELOW {
+            self.transparency = 0.0;
+        }
     }
 }
+
+/// Transparency below which a ray counts as opaque (T = 0): 2⁻⁶⁴. What it would still let through
+/// cannot change a pixel, and carried on it falls into the subnormal floats, whose arithmetic this
+/// CPU runs up to a hundred times slower (a ray through opaque material without early termination
+/// takes every sample behind it). Every method and path composites so.
+const OPAQUE_BELOW: f32 = f32::from_bits(63 << 23);
 
 /// One render's kernel state, shared read-only by all threads. Public so that tests can walk single
 /// rays ([`Kernel::intervals`], [`Kernel::sample_opacity`]).
@@ -538,6 +553,7 @@ impl<'a> Kernel<'a> {
             kd: sh.kd,
             ks: sh.ks,
             power,
+            specular_floor: sh.specular_floor,
             tint: match scene.opacity.color() {
                 VoxelColor::ByOpacity { semi, opaque } => {
                     let s = Vec3::from_array(*semi);
@@ -678,7 +694,7 @@ impl<'a> Kernel<'a> {
             sum += term(lo + i as f32 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
         }
         acc.color += Vec3A::from(sum * (h / 3.0 * acc.transparency));
-        acc.transparency *= (-depth_before(nf)).exp();
+        acc.attenuate((-depth_before(nf)).exp());
         self.terminated(acc)
     }
 
@@ -1369,6 +1385,24 @@ mod tests {
     use crate::camera::Placement;
     use crate::shade::{Light, Material};
     use crate::transfer::OpacityVolume;
+
+    /// The transparency falls to exactly 0, never into the subnormals, and then nothing more is
+    /// added; above [`OPAQUE_BELOW`] it is the plain product.
+    #[test]
+    fn transparency_goes_to_zero_not_into_the_subnormals() {
+        let mut acc = Accumulator::EMPTY;
+        let mut product = 1.0f32;
+        for _ in 0..200 {
+            acc.add_shaded(0.5, Vec3A::ONE);
+            product *= 0.5;
+            let t = acc.transparency;
+            assert!(t == 0.0 || t.is_normal(), "{t:e}");
+            assert_eq!(t, if product < OPAQUE_BELOW { 0.0 } else { product });
+        }
+        let before = acc.color;
+        acc.add_shaded(0.9, Vec3A::ONE);
+        assert_eq!((acc.color, acc.transparency), (before, 0.0));
+    }
 
     /// Each lane of each SIMD path equals the scalar sample field by field, at random positions
     /// (inside, on and beyond the border) of a random volume.

@@ -311,6 +311,8 @@ pub(crate) struct LaneContext<'a> {
     pub ks: f32,
     /// Whole specular exponent.
     pub power: u32,
+    /// [`crate::shade::Shader::specular_floor`].
+    pub specular_floor: f32,
     /// Colour by opacity: `semi + (opaque − semi)·α`, as (semi, opaque − semi); `None` when colour is
     /// per voxel (the caller fills it in).
     pub tint: Option<([f32; 3], [f32; 3])>,
@@ -1168,15 +1170,18 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
             L::sub(L::mul(n[2], two), to_light[2]),
         ];
         let vdr = dot::<L>(view, refl);
-        let shine = L::and(facing, L::gt(vdr, zero));
-        // `Shader::specular_power`: repeated squaring.
-        let (mut e, mut base, mut pw) = (ctx.power, vdr, L::splat(1.0));
+        let shine = L::and(facing, L::gt(vdr, L::splat(ctx.specular_floor)));
+        // `Shader::specular_power`: repeated squaring, of 1 in the lanes without a specular term
+        // (so that no lane's powers fall into the subnormals, which slow the whole vector).
+        let (mut e, mut base, mut pw) = (ctx.power, L::select(shine, vdr, L::splat(1.0)), L::splat(1.0));
         while e > 0 {
             if e & 1 == 1 {
                 pw = L::mul(pw, base);
             }
-            base = L::mul(base, base);
             e >>= 1;
+            if e > 0 {
+                base = L::mul(base, base);
+            }
         }
         let ks = L::mul(L::splat(ctx.ks), pw);
         for c in 0..3 {
