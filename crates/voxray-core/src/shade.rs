@@ -3,7 +3,7 @@
 //! Invariant: shading is a pure function of the sample (normal, position, view direction); where the
 //! gradient is zero the diffuse and specular terms are zero, and every result is finite.
 //!
-//! A specular term below 2⁻¹⁰⁰ is taken as zero: `V·R` must exceed [`Shader::specular_floor`]. Its
+//! A specular term below 2⁻¹⁰⁰ is taken as zero: `V·R` must exceed `Shader::specular_floor`. Its
 //! powers would otherwise fall into the subnormal floats, whose arithmetic this CPU runs up to a
 //! hundred times slower, for light no image can show.
 

@@ -3,14 +3,15 @@
 //!
 //! A sample's opacity is the trilinear interpolant of the 8 corners of its cell (the voxel at its
 //! clamped, truncated position). A cell is *live* when one of its corners is non-empty, which its
-//! code says exactly: a non-empty voxel's code has [`NON_EMPTY`] set, and an empty voxel's code is
-//! its cell's chessboard distance to the nearest non-empty voxel, 0 when a corner is non-empty.
-//! So a cell is live unless its code is 1 ..= 127. A block is [`BLOCK`]³ cells; it is live when
+//! code says exactly: a non-empty voxel's code has [`NON_EMPTY`](super::NON_EMPTY) set, and an
+//! empty voxel's code is its cell's chessboard distance to the nearest non-empty voxel, 0 when a
+//! corner is non-empty. So a cell is live unless its code is 1 ..= 127
+//! ([`empty_at_distance`]). A block is [`BLOCK`]³ cells; it is live when
 //! one of its cells is. Invariant: a sample whose cell lies in no live block has opacity 0.
 
 use rayon::prelude::*;
 
-use super::{MAX_DISTANCE, NON_EMPTY};
+use super::empty_at_distance;
 
 /// Cells along each edge of a block.
 pub const BLOCK: usize = 8;
@@ -28,12 +29,6 @@ pub struct Blocks {
     surface: Vec<[u32; 3]>,
 }
 
-/// Whether a cell with this code can give a sample non-zero opacity.
-#[inline]
-fn live_cell(code: u8) -> bool {
-    code & NON_EMPTY != 0 || code & MAX_DISTANCE == 0
-}
-
 impl Blocks {
     /// The blocks of `codes` (x fastest) for a volume of `dims` voxels, one slab of blocks per task.
     pub fn from_codes(codes: &[u8], dims: [usize; 3]) -> Blocks {
@@ -47,7 +42,7 @@ impl Blocks {
                     let row = &codes[(z * dims[1] + y) * dims[0]..][..dims[0]];
                     let base = (y / BLOCK) * count[0];
                     for (bx, cells) in row.chunks(BLOCK).enumerate() {
-                        if !flags[base + bx] && cells.iter().any(|&c| live_cell(c)) {
+                        if !flags[base + bx] && cells.iter().any(|&c| !empty_at_distance(c)) {
                             flags[base + bx] = true;
                         }
                     }
@@ -62,12 +57,12 @@ impl Blocks {
         for bz in 0..count[2] {
             for by in 0..count[1] {
                 for bx in 0..count[0] {
-                    if !flags[(bz * count[1] + by) * count[0] + bx] {
+                    let c = [bx as i64, by as i64, bz as i64];
+                    if !at(c) {
                         continue;
                     }
                     let b = [bx as u32, by as u32, bz as u32];
                     live.push(b);
-                    let c = [bx as i64, by as i64, bz as i64];
                     let inner = (0..27).all(|n| {
                         let d = [n % 3 - 1, n / 3 % 3 - 1, n / 9 - 1];
                         at([c[0] + d[0], c[1] + d[1], c[2] + d[2]])
@@ -105,6 +100,7 @@ impl Blocks {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::accel::NON_EMPTY;
 
     #[test]
     fn a_block_is_live_where_a_cell_is() {

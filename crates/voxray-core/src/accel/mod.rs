@@ -36,6 +36,13 @@ pub const NON_EMPTY: u8 = 0x80;
 /// Largest distance a code holds.
 pub const MAX_DISTANCE: u8 = 127;
 
+/// Whether a code is an empty voxel at distance ≥ 1 (1 ..= 127): its cell has no non-empty corner,
+/// so a sample there has opacity 0 and a walk leaps from it. Every other code's cell is *live*.
+#[inline(always)]
+pub fn empty_at_distance(code: u8) -> bool {
+    code.wrapping_sub(1) < MAX_DISTANCE
+}
+
 /// How coherence distances are found (SPEC §5).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

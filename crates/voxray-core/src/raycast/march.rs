@@ -17,7 +17,7 @@ use super::lanes::{
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
 use crate::accel::intervals::{Interval, Method, Walker};
-use crate::accel::{Bricks, Encoder, MAX_DISTANCE};
+use crate::accel::{Bricks, Encoder, empty_at_distance};
 use crate::camera::Ray;
 use crate::shade::{Shader, Shading};
 use crate::transfer::VoxelColor;
@@ -150,12 +150,6 @@ fn rays_of(mut mask: u64) -> impl Iterator<Item = usize> {
             g
         })
     })
-}
-
-/// Whether a code is an empty voxel at distance ≥ 1 (1 ..= 127), whose interval the lanes leap.
-#[inline(always)]
-fn is_leap(code: u8) -> bool {
-    code.wrapping_sub(1) < MAX_DISTANCE
 }
 
 /// The lanes a batch's lane passes cover: one ray's or two rays' ([`Batch::join`]).
@@ -1138,7 +1132,7 @@ impl<'a> Kernel<'a> {
                         let mut more = true;
                         while more {
                             let c = w.code_ahead(&mut sc.ahead, simd, ctx);
-                            if is_leap(c) {
+                            if empty_at_distance(c) {
                                 break;
                             }
                             more = w.plan_step(&mut sc.batch, &mut sc.events, stats, Some(c));
