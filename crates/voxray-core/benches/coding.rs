@@ -6,7 +6,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
-use voxray_core::accel::minmax::{INF, transform_3d};
+use voxray_core::accel::minmax::{INF, distance_3d, transform_3d};
 use voxray_core::accel::{Coding, Encoder};
 use voxray_core::{phantom, transfer};
 
@@ -22,6 +22,13 @@ fn benches(c: &mut Criterion) {
         b.iter(|| {
             let mut f = binary.clone();
             transform_3d(black_box(&mut f), dims);
+            f
+        })
+    });
+    g.bench_function("chamfer distance", |b| {
+        b.iter(|| {
+            let mut f = binary.clone();
+            distance_3d(black_box(&mut f), dims);
             f
         })
     });

@@ -2,7 +2,9 @@
 //! `g(v) = min_u max(‖u − v‖∞, f(u))` over all voxels `u`, for a byte field `f`.
 //!
 //! - With `f = 0` on a set and `INF` elsewhere, `g` is the chessboard distance to the set (the
-//!   distance coding of §3.2.2 and the "distance to the nearest empty voxel" of §4.4.3).
+//!   distance coding of §3.2.2 and the "distance to the nearest empty voxel" of §4.4.3). The coding
+//!   computes these by [`distance_3d`], the 26-neighbour chamfer's two raster passes, which give the
+//!   same distances several times faster (tested against this transform).
 //! - With `f = l(u)`, the Taylor radius of each voxel, `g(v)` is the largest `r` such that every voxel
 //!   within distance `r − 1` of `v` allows `r` — the flood fill of Fig. 4.25 made sound (a segment
 //!   of length `r` from `v` only passes voxels whose bound allows it) and computed exactly in O(N).
@@ -96,6 +98,99 @@ fn transform_columns(block: &mut [u8], width: usize, f: &mut [u8], g: &mut [u8],
         transform_line(&f[..height], &mut g[..height], back);
         for r in 0..height {
             block[x + r * width] = g[r];
+        }
+    }
+}
+
+/// The chessboard distance of every voxel to the nearest voxel where `field` is 0, in place, for a
+/// `field` of 0 and [`INF`] only (a distance transform's input): what [`transform_3d`] gives on such
+/// a field (distances saturate at [`INF`]), by the 26-neighbour chamfer's two raster passes, which
+/// are exact for the chessboard distance (a shortest 26-connected path can take all its steps that
+/// go forward in raster order first, then all that go back). The pass back is the pass forward over
+/// the reversed array. Each pass is sequential over the volume, but its work per voxel is a few
+/// byte minima across a row (vectorised) and one scan along it, several times less than the
+/// general transform's table-driven sweeps; run two of them side by side for both cores.
+pub fn distance_3d(field: &mut [u8], dims: [usize; 3]) {
+    let [nx, ny, nz] = dims;
+    assert_eq!(field.len(), nx * ny * nz, "field length must match dims");
+    debug_assert!(field.iter().all(|&v| v == 0 || v == INF), "a distance transform's input is 0 and INF only");
+    if field.is_empty() {
+        return;
+    }
+    chamfer_forward(field, dims);
+    field.reverse();
+    chamfer_forward(field, dims);
+    field.reverse();
+}
+
+/// `out[x] = min(row[x − 1], row[x], row[x + 1])`, the neighbours that exist.
+fn min3_x(row: &[u8], out: &mut [u8]) {
+    let n = row.len();
+    if n == 1 {
+        out[0] = row[0];
+        return;
+    }
+    out[0] = row[0].min(row[1]);
+    out[n - 1] = row[n - 2].min(row[n - 1]);
+    for (((o, &a), &b), &c) in out[1..n - 1].iter_mut().zip(&row[..n - 2]).zip(&row[1..n - 1]).zip(&row[2..]) {
+        *o = a.min(b).min(c);
+    }
+}
+
+/// One raster pass of the chamfer (z, then y, then x rising): each voxel becomes at most one more
+/// than its 13 neighbours before it in that order — the 9 of the slab below, the 3 of the row
+/// before, and the voxel before in its row (a scan).
+fn chamfer_forward(field: &mut [u8], [nx, ny, nz]: [usize; 3]) {
+    let plane = nx * ny;
+    // The previous slab's rows with their x-neighbours, then with their y-neighbours too.
+    let (mut rows, mut below) = (vec![INF; plane], vec![INF; plane]);
+    let (mut before, mut near) = (vec![INF; nx], vec![INF; nx]);
+    for z in 0..nz {
+        let (done, rest) = field.split_at_mut(z * plane);
+        let slab = &mut rest[..plane];
+        if z > 0 {
+            let prev = &done[(z - 1) * plane..];
+            for (r, o) in prev.chunks(nx).zip(rows.chunks_mut(nx)) {
+                min3_x(r, o);
+            }
+            for y in 0..ny {
+                let (lo, hi) = (y.saturating_sub(1), (y + 1).min(ny - 1));
+                let out = &mut below[y * nx..][..nx];
+                for (((o, &a), &b), &c) in
+                    out.iter_mut().zip(&rows[lo * nx..][..nx]).zip(&rows[y * nx..][..nx]).zip(&rows[hi * nx..][..nx])
+                {
+                    *o = a.min(b).min(c);
+                }
+            }
+        }
+        for y in 0..ny {
+            let (prev_rows, cur) = slab.split_at_mut(y * nx);
+            let row = &mut cur[..nx];
+            let from_below = &below[y * nx..][..nx];
+            if y > 0 {
+                min3_x(&prev_rows[(y - 1) * nx..], &mut before);
+            }
+            // The neighbours in earlier rows: the row before (if any) and the slab below (if any).
+            match (y > 0, z > 0) {
+                (true, true) => {
+                    for ((n, &a), &b) in near.iter_mut().zip(&before).zip(from_below) {
+                        *n = a.min(b);
+                    }
+                }
+                (true, false) => near.copy_from_slice(&before),
+                (false, true) => near.copy_from_slice(from_below),
+                (false, false) => near.fill(INF),
+            }
+            for (v, &n) in row.iter_mut().zip(&near) {
+                *v = (*v).min(n.saturating_add(1));
+            }
+            // The voxel before in the row, in order (a chain along the row); in `u32` so that the
+            // chain has no saturation test (a value is at most INF, so the minimum is too).
+            let mut d = INF as u32;
+            for v in row.iter_mut() {
+                d = (*v as u32).min(d + 1);
+                *v = d as u8;
+            }
         }
     }
 }
@@ -216,6 +311,41 @@ mod tests {
                 let want = (0..f.len()).map(|j| (i.abs_diff(j)).max(f[j] as usize)).min().unwrap().min(255);
                 prop_assert_eq!(g[i] as usize, want, "at {}", i);
             }
+        }
+    }
+
+    proptest! {
+        /// The chamfer's two passes give the min–max transform's distances on every distance
+        /// transform's input, thin volumes and empty ones included.
+        #[test]
+        fn chamfer_distances_are_the_transforms(
+            dims in (1usize..12, 1usize..12, 1usize..12),
+            seed in proptest::collection::vec(any::<u8>(), 1331),
+            density in 0u8..40,
+        ) {
+            let dims = [dims.0, dims.1, dims.2];
+            let n = dims[0] * dims[1] * dims[2];
+            let f: Vec<u8> = seed[..n].iter().map(|&s| if s < density { 0 } else { INF }).collect();
+            let (mut a, mut b) = (f.clone(), f.clone());
+            transform_3d(&mut a, dims);
+            distance_3d(&mut b, dims);
+            prop_assert_eq!(b, a);
+        }
+    }
+
+    /// Past the saturation: a line of 300 voxels with one feature, and a volume without any.
+    #[test]
+    fn chamfer_distances_saturate() {
+        for dims in [[300, 2, 3], [3, 300, 2], [2, 3, 300], [5, 4, 3]] {
+            let n: usize = dims.iter().product();
+            let mut f = vec![INF; n];
+            if dims[0] != 5 {
+                f[0] = 0;
+            }
+            let (mut a, mut b) = (f.clone(), f.clone());
+            transform_3d(&mut a, dims);
+            distance_3d(&mut b, dims);
+            assert_eq!(b, a, "{dims:?}");
         }
     }
 

@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::transfer::OpacityVolume;
 use blocks::Blocks;
-use minmax::{INF, transform_3d};
+use minmax::{INF, distance_3d};
 
 /// Revision of what a coding array holds: raised whenever an encoder or the meaning of a code
 /// changes, so that codings stored by an older build (the encoding cache keys on it) are not used.
@@ -181,20 +181,22 @@ impl Coding {
         let dims = opacity.dims();
         let op = opacity.opacity();
         let t = Instant::now();
-        // §3.2.2: chessboard distance of every empty voxel to the nearest non-empty one.
-        let mut leap: Vec<u8> = op.par_iter().map(|&q| if q != 0 { 0 } else { INF }).collect();
-        transform_3d(&mut leap, dims);
-        // A sample reads the 8 corners of the cell at its base voxel, so an empty voxel's code holds
-        // the distance of its whole cell: the smallest distance among the corners.
-        let leap = minmax::neighbour_min(&leap, dims, false);
-        // §4.4.2 start / §4.4.3 wavefront: distance of every non-empty voxel to the nearest empty one
-        // (the Taylor encoder folds it into its own transform).
-        let inside = || {
-            let mut inside: Vec<u8> = op.par_iter().map(|&q| if q == 0 { 0 } else { INF }).collect();
-            transform_3d(&mut inside, dims);
-            inside
+        // The chessboard distance of every voxel to the nearest one of a kind: non-empty voxels
+        // (§3.2.2's leap distances) or empty ones (§4.4.2's start, §4.4.3's wavefront). Each is a
+        // sequential transform; the two run side by side.
+        let distance_to = |non_empty: bool| {
+            let mut d: Vec<u8> = op.par_iter().map(|&q| if (q != 0) == non_empty { 0 } else { INF }).collect();
+            distance_3d(&mut d, dims);
+            d
         };
-        let start = if encoder == Encoder::Taylor { Vec::new() } else { inside() };
+        let (leap, start) = rayon::join(
+            // A sample reads the 8 corners of the cell at its base voxel, so an empty voxel's code
+            // holds the distance of its whole cell: the smallest distance among the corners.
+            || minmax::neighbour_min(&distance_to(true), dims, false),
+            // The distance of every non-empty voxel to the nearest empty one (the Taylor encoder
+            // folds it into its own transform).
+            || if encoder == Encoder::Taylor { Vec::new() } else { distance_to(false) },
+        );
         let distance_ms = t.elapsed().as_secs_f64() * 1e3;
 
         let t = Instant::now();
