@@ -195,35 +195,68 @@ fn chamfer_forward(field: &mut [u8], [nx, ny, nz]: [usize; 3]) {
     }
 }
 
-/// The minimum of `field` over each voxel's neighbourhood, clamped at the border: `{0, 1}³` (the
-/// corners of the cell at the voxel) or, with `back`, `{−1, 0, 1}³`. Separable: along x within rows,
-/// along y within slabs, along z across slabs.
-pub fn neighbour_min(field: &[u8], dims: [usize; 3], back: bool) -> Vec<u8> {
+/// The minimum of `field` over each voxel's neighbourhood, clamped at the border, in place: `{0, 1}³`
+/// (the corners of the cell at the voxel) or, with `back`, `{−1, 0, 1}³`. Separable: along x within
+/// rows and along y within slabs (a slab per task), then along z across slabs; each pass keeps a
+/// copy of the lines it has overwritten but still reads.
+pub fn neighbour_min(field: &mut [u8], dims: [usize; 3], back: bool) {
     let [nx, ny, nz] = dims;
+    assert_eq!(field.len(), nx * ny * nz, "field length must match dims");
     let plane = nx * ny;
-    let behind = |i: usize| if back { i.saturating_sub(1) } else { i };
-    let mut a = vec![0u8; field.len()];
-    a.par_chunks_mut(nx).zip(field.par_chunks(nx)).for_each(|(o, r)| {
-        for x in 0..nx {
-            o[x] = r[behind(x)].min(r[x]).min(r[(x + 1).min(nx - 1)]);
-        }
-    });
-    let mut b = vec![0u8; field.len()];
-    b.par_chunks_mut(plane).zip(a.par_chunks(plane)).for_each(|(o, s)| {
-        for y in 0..ny {
-            let (lo, mid, hi) = (behind(y) * nx, y * nx, (y + 1).min(ny - 1) * nx);
-            for x in 0..nx {
-                o[mid + x] = s[lo + x].min(s[mid + x]).min(s[hi + x]);
+    if plane == 0 || nz == 0 {
+        return;
+    }
+    // `out[i] = min(here[i], ahead[i], behind[i] if back)`, where `ahead` and `behind` are the
+    // neighbouring lines (or `here` itself at the border).
+    let combine = |out: &mut [u8], here: &[u8], ahead: &[u8], behind: &[u8]| {
+        if back {
+            for (((o, &h), &a), &b) in out.iter_mut().zip(here).zip(ahead).zip(behind) {
+                *o = h.min(a).min(b);
+            }
+        } else {
+            for ((o, &h), &a) in out.iter_mut().zip(here).zip(ahead) {
+                *o = h.min(a);
             }
         }
-    });
-    a.par_chunks_mut(plane).enumerate().for_each(|(z, o)| {
-        let (lo, mid, hi) = (behind(z) * plane, z * plane, (z + 1).min(nz - 1) * plane);
-        for i in 0..plane {
-            o[i] = b[lo + i].min(b[mid + i]).min(b[hi + i]);
-        }
-    });
-    a
+    };
+    field.par_chunks_mut(plane).for_each_init(
+        || (vec![0u8; nx], vec![0u8; nx], vec![0u8; nx]),
+        |(copy, prev, cur), slab| {
+            // Along x: each row from a copy of itself, shifted by one either way.
+            for row in slab.chunks_mut(nx) {
+                if nx == 1 {
+                    continue;
+                }
+                copy.copy_from_slice(row);
+                let n = nx - 1;
+                if back {
+                    row[0] = copy[0].min(copy[1]);
+                    combine(&mut row[1..n], &copy[1..n], &copy[2..], &copy[..n - 1]);
+                    row[n] = copy[n].min(copy[n - 1]);
+                } else {
+                    combine(&mut row[..n], &copy[..n], &copy[1..], &[]);
+                }
+            }
+            // Along y: row y from the original rows y − 1 (kept), y and y + 1 (not yet overwritten).
+            prev.copy_from_slice(&slab[..nx]);
+            for y in 0..ny {
+                cur.copy_from_slice(&slab[y * nx..][..nx]);
+                let (head, tail) = slab.split_at_mut((y + 1) * nx);
+                let ahead: &[u8] = if y + 1 < ny { &tail[..nx] } else { cur };
+                combine(&mut head[y * nx..], cur, ahead, prev);
+                std::mem::swap(prev, cur);
+            }
+        },
+    );
+    // Along z, slab after slab, likewise.
+    let (mut prev, mut cur) = (field[..plane].to_vec(), vec![0u8; plane]);
+    for z in 0..nz {
+        cur.copy_from_slice(&field[z * plane..][..plane]);
+        let (head, tail) = field.split_at_mut((z + 1) * plane);
+        let ahead: &[u8] = if z + 1 < nz { &tail[..plane] } else { &cur };
+        combine(&mut head[z * plane..], &cur, ahead, &prev);
+        std::mem::swap(&mut prev, &mut cur);
+    }
 }
 
 /// The 3D min–max transform of `field` (x fastest, `dims`), in place, in parallel.
@@ -346,6 +379,39 @@ mod tests {
             transform_3d(&mut a, dims);
             distance_3d(&mut b, dims);
             assert_eq!(b, a, "{dims:?}");
+        }
+    }
+
+    proptest! {
+        /// The neighbourhood minimum, in place, is the minimum over the clamped neighbourhood's
+        /// voxels, both neighbourhoods, thin volumes included.
+        #[test]
+        fn neighbour_min_matches_the_definition(
+            dims in (1usize..9, 1usize..9, 1usize..9),
+            seed in proptest::collection::vec(any::<u8>(), 512),
+            back in any::<bool>(),
+        ) {
+            let [nx, ny, nz] = [dims.0, dims.1, dims.2];
+            let f = &seed[..nx * ny * nz];
+            let mut g = f.to_vec();
+            neighbour_min(&mut g, [nx, ny, nz], back);
+            let lo = if back { -1 } else { 0 };
+            for z in 0..nz {
+                for y in 0..ny {
+                    for x in 0..nx {
+                        let mut want = u8::MAX;
+                        for dz in lo..=1i64 {
+                            for dy in lo..=1i64 {
+                                for dx in lo..=1i64 {
+                                    let c = |v: usize, d: i64, n: usize| (v as i64 + d).clamp(0, n as i64 - 1) as usize;
+                                    want = want.min(f[c(x, dx, nx) + nx * (c(y, dy, ny) + ny * c(z, dz, nz))]);
+                                }
+                            }
+                        }
+                        prop_assert_eq!(g[x + nx * (y + ny * z)], want, "at {:?}", (x, y, z));
+                    }
+                }
+            }
         }
     }
 

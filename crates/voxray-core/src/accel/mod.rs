@@ -192,7 +192,11 @@ impl Coding {
         let (leap, start) = rayon::join(
             // A sample reads the 8 corners of the cell at its base voxel, so an empty voxel's code
             // holds the distance of its whole cell: the smallest distance among the corners.
-            || minmax::neighbour_min(&distance_to(true), dims, false),
+            || {
+                let mut leap = distance_to(true);
+                minmax::neighbour_min(&mut leap, dims, false);
+                leap
+            },
             // The distance of every non-empty voxel to the nearest empty one (the Taylor encoder
             // folds it into its own transform).
             || if encoder == Encoder::Taylor { Vec::new() } else { distance_to(false) },

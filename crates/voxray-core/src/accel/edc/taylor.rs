@@ -131,10 +131,10 @@ pub fn encode(opacity: &OpacityVolume, err_max: f64) -> Vec<u8> {
     // `M` is a whole number of quantised opacity units, at most |a + b − 2c| ≤ 2·65535: a table of
     // the radius of every possible `M` (131 071 cube roots) instead of one per voxel.
     let table: Vec<u8> = (0..=MAX_BOUND).map(|m| radius(m as f32 * scale, err_max)).collect();
-    let field: Vec<u8> = map_bound(opacity, |m| table[m as usize]);
+    let mut field: Vec<u8> = map_bound(opacity, |m| table[m as usize]);
     // A segment of length r from v crosses cells whose corners lie within r of v: take each voxel's
     // radius as the smallest in its 3×3×3 neighbourhood, so the fill below covers them all.
-    let mut field = neighbour_min(&field, opacity.dims(), true);
+    neighbour_min(&mut field, opacity.dims(), true);
     // The wavefront initialisation (distance to the nearest empty voxel) rides along: the transform
     // of a pointwise minimum is the minimum of the transforms, and the distance to the empty set is
     // the transform of 0 on it. So empty voxels get radius 0 and one transform does both.
