@@ -213,12 +213,11 @@ impl Coding {
         // Every encoder's distances are capped at the volume's longest edge (no ray segment inside it
         // is longer), so that they compare alike.
         let cap = edc::brute::coherence_cap(dims);
-        let codes: Vec<u8> = (0..op.len())
-            .into_par_iter()
-            .map(|i| {
-                if op[i] == 0 { leap[i].min(MAX_DISTANCE) } else { NON_EMPTY | coherence[i].min(cap).min(MAX_DISTANCE) }
-            })
-            .collect();
+        // Written over the leap distances (a fresh volume costs its page faults).
+        let mut codes = leap;
+        codes.par_iter_mut().zip(op.par_iter()).zip(coherence.par_iter()).for_each(|((c, &q), &d)| {
+            *c = if q == 0 { (*c).min(MAX_DISTANCE) } else { NON_EMPTY | d.min(cap).min(MAX_DISTANCE) };
+        });
         let edc_ms = t.elapsed().as_secs_f64() * 1e3;
         let (non_empty, sum) = codes
             .par_iter()
