@@ -183,24 +183,66 @@ impl Scalars {
     }
 
     /// Minimum and maximum stored value (`None` when empty), NaNs ignored; in parallel chunks.
+    /// Integers are compared as stored (a vectorised fold) and converted once: the conversion to
+    /// `f64` keeps their order, so the result is the same.
     #[allow(clippy::unnecessary_cast)] // the macro casts every type, f64 included
     pub fn min_max(&self) -> Option<(f64, f64)> {
         if self.is_empty() {
             return None;
         }
+        macro_rules! integers {
+            ($v:expr) => {{
+                let (lo, hi) = $v
+                    .par_chunks(CHUNK)
+                    .map(|c| c.iter().fold((c[0], c[0]), |(lo, hi), &x| (lo.min(x), hi.max(x))))
+                    .reduce_with(|a, b| (a.0.min(b.0), a.1.max(b.1)))?;
+                Some((lo as f64, hi as f64))
+            }};
+        }
         let fold = |(lo, hi): (f64, f64), (a, b): (f64, f64)| (lo.min(a), hi.max(b));
         let none = (f64::INFINITY, f64::NEG_INFINITY);
-        Some(with_scalars!(self, v => v
-            .par_chunks(CHUNK)
-            .map(|c| c.iter().fold(none, |acc, &x| fold(acc, (x as f64, x as f64))))
-            .reduce(|| none, fold)))
+        macro_rules! floats {
+            ($v:expr) => {
+                Some(
+                    $v.par_chunks(CHUNK)
+                        .map(|c| c.iter().fold(none, |acc, &x| fold(acc, (x as f64, x as f64))))
+                        .reduce(|| none, fold),
+                )
+            };
+        }
+        match self {
+            Scalars::U8(v) => integers!(v),
+            Scalars::I8(v) => integers!(v),
+            Scalars::U16(v) => integers!(v),
+            Scalars::I16(v) => integers!(v),
+            Scalars::U32(v) => integers!(v),
+            Scalars::I32(v) => integers!(v),
+            Scalars::U64(v) => integers!(v),
+            Scalars::I64(v) => integers!(v),
+            Scalars::F32(v) => floats!(v),
+            Scalars::F64(v) => floats!(v),
+        }
     }
 
     /// `lut[stored − base]` for every voxel, in parallel; the stored value is taken as `f64`, then
-    /// truncated, as [`Scalars::get_f64`] gives it. Every voxel's slot must lie in `lut`.
+    /// truncated, as [`Scalars::get_f64`] gives it. Every voxel's slot must lie in `lut`. Types of up
+    /// to 32 bits convert to `f64` exactly, so they index by integer arithmetic.
     #[allow(clippy::unnecessary_cast)] // the macro casts every type, f64 included
     pub fn lookup<T: Copy + Default + Send + Sync>(&self, base: i64, lut: &[T]) -> Vec<T> {
-        with_scalars!(self, v => par_map(v.len(), |i| lut[((v[i] as f64) as i64 - base) as usize]))
+        macro_rules! exact {
+            ($v:expr) => {
+                par_map($v.len(), |i| lut[($v[i] as i64 - base) as usize])
+            };
+        }
+        match self {
+            Scalars::U8(v) => exact!(v),
+            Scalars::I8(v) => exact!(v),
+            Scalars::U16(v) => exact!(v),
+            Scalars::I16(v) => exact!(v),
+            Scalars::U32(v) => exact!(v),
+            Scalars::I32(v) => exact!(v),
+            _ => with_scalars!(self, v => par_map(v.len(), |i| lut[((v[i] as f64) as i64 - base) as usize])),
+        }
     }
 }
 
@@ -550,6 +592,34 @@ mod tests {
         f[CHUNK + 5] = f32::NAN;
         f[0] = f32::NAN;
         assert_eq!(Scalars::F32(f).min_max(), Some((-2.5, (n - 1) as f64 * 0.5 - 3.0)));
+    }
+
+    /// Every integer type's range and lookup (integer paths) equal the per-voxel `f64` definitions,
+    /// 64-bit values beyond 2⁵³ (which `f64` rounds) included.
+    #[test]
+    fn integer_range_and_lookup_match_the_f64_definitions() {
+        let n = 2 * CHUNK + 3;
+        let pattern = |i: usize| ((i * 7919) % 200) as i64 - 100;
+        let cases = [
+            Scalars::U8((0..n).map(|i| (pattern(i) + 100) as u8).collect()),
+            Scalars::I8((0..n).map(|i| pattern(i) as i8).collect()),
+            Scalars::U16((0..n).map(|i| (pattern(i) + 60000) as u16).collect()),
+            Scalars::I16((0..n).map(|i| pattern(i) as i16).collect()),
+            Scalars::U32((0..n).map(|i| (pattern(i) + 4_000_000_000) as u32).collect()),
+            Scalars::I32((0..n).map(|i| pattern(i) as i32 - 2_000_000_000).collect()),
+            Scalars::U64((0..n).map(|i| (pattern(i) + (1 << 60)) as u64).collect()),
+            Scalars::I64((0..n).map(|i| pattern(i) - (1 << 60)).collect()),
+        ];
+        for s in cases {
+            let vals: Vec<f64> = (0..n).map(|i| s.get_f64(i)).collect();
+            let want = vals.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+            assert_eq!(s.min_max(), Some(want), "{:?}", s.scalar_type());
+            let base = want.0 as i64;
+            let len = (want.1 - want.0) as usize + 1;
+            let lut: Vec<u32> = (0..len as u32).collect();
+            let expect: Vec<u32> = vals.iter().map(|&v| lut[(v as i64 - base) as usize]).collect();
+            assert_eq!(s.lookup(base, &lut), expect, "{:?}", s.scalar_type());
+        }
     }
 
     #[test]
