@@ -366,14 +366,17 @@ mod tests {
         }
     }
 
-    /// Past the saturation: a line of 300 voxels with one feature, and a volume without any.
+    /// Past the saturation: 300 voxels along one axis with one feature at either end (each pass
+    /// carries the distances one way), and a volume without any.
     #[test]
     fn chamfer_distances_saturate() {
-        for dims in [[300, 2, 3], [3, 300, 2], [2, 3, 300], [5, 4, 3]] {
+        for (dims, at) in
+            [([300, 2, 3], 0), ([3, 300, 2], 1799), ([2, 3, 300], 0), ([300, 2, 3], 1799), ([5, 4, 3], 60)]
+        {
             let n: usize = dims.iter().product();
             let mut f = vec![INF; n];
-            if dims[0] != 5 {
-                f[0] = 0;
+            if at < n {
+                f[at] = 0;
             }
             let (mut a, mut b) = (f.clone(), f.clone());
             transform_3d(&mut a, dims);
