@@ -123,6 +123,13 @@ pub fn distance_3d(field: &mut [u8], dims: [usize; 3]) {
     field.reverse();
 }
 
+/// `out[i] = min(a[i], b[i], c[i])` (vectorised).
+fn min3(out: &mut [u8], a: &[u8], b: &[u8], c: &[u8]) {
+    for (((o, &a), &b), &c) in out.iter_mut().zip(a).zip(b).zip(c) {
+        *o = a.min(b).min(c);
+    }
+}
+
 /// `out[x] = min(row[x − 1], row[x], row[x + 1])`, the neighbours that exist.
 fn min3_x(row: &[u8], out: &mut [u8]) {
     let n = row.len();
@@ -132,9 +139,7 @@ fn min3_x(row: &[u8], out: &mut [u8]) {
     }
     out[0] = row[0].min(row[1]);
     out[n - 1] = row[n - 2].min(row[n - 1]);
-    for (((o, &a), &b), &c) in out[1..n - 1].iter_mut().zip(&row[..n - 2]).zip(&row[1..n - 1]).zip(&row[2..]) {
-        *o = a.min(b).min(c);
-    }
+    min3(&mut out[1..n - 1], &row[..n - 2], &row[1..n - 1], &row[2..]);
 }
 
 /// One raster pass of the chamfer (z, then y, then x rising): each voxel becomes at most one more
@@ -142,9 +147,10 @@ fn min3_x(row: &[u8], out: &mut [u8]) {
 /// before, and the voxel before in its row (a scan).
 fn chamfer_forward(field: &mut [u8], [nx, ny, nz]: [usize; 3]) {
     let plane = nx * ny;
-    // The previous slab's rows with their x-neighbours, then with their y-neighbours too.
+    // The previous slab's rows with their x-neighbours, then with their y-neighbours too (INF
+    // under the first slab); the row before with its x-neighbours (INF before the first row).
     let (mut rows, mut below) = (vec![INF; plane], vec![INF; plane]);
-    let (mut before, mut near) = (vec![INF; nx], vec![INF; nx]);
+    let mut before = vec![INF; nx];
     for z in 0..nz {
         let (done, rest) = field.split_at_mut(z * plane);
         let slab = &mut rest[..plane];
@@ -155,34 +161,20 @@ fn chamfer_forward(field: &mut [u8], [nx, ny, nz]: [usize; 3]) {
             }
             for y in 0..ny {
                 let (lo, hi) = (y.saturating_sub(1), (y + 1).min(ny - 1));
-                let out = &mut below[y * nx..][..nx];
-                for (((o, &a), &b), &c) in
-                    out.iter_mut().zip(&rows[lo * nx..][..nx]).zip(&rows[y * nx..][..nx]).zip(&rows[hi * nx..][..nx])
-                {
-                    *o = a.min(b).min(c);
-                }
+                min3(&mut below[y * nx..][..nx], &rows[lo * nx..][..nx], &rows[y * nx..][..nx], &rows[hi * nx..][..nx]);
             }
         }
         for y in 0..ny {
             let (prev_rows, cur) = slab.split_at_mut(y * nx);
             let row = &mut cur[..nx];
-            let from_below = &below[y * nx..][..nx];
             if y > 0 {
                 min3_x(&prev_rows[(y - 1) * nx..], &mut before);
+            } else {
+                before.fill(INF);
             }
-            // The neighbours in earlier rows: the row before (if any) and the slab below (if any).
-            match (y > 0, z > 0) {
-                (true, true) => {
-                    for ((n, &a), &b) in near.iter_mut().zip(&before).zip(from_below) {
-                        *n = a.min(b);
-                    }
-                }
-                (true, false) => near.copy_from_slice(&before),
-                (false, true) => near.copy_from_slice(from_below),
-                (false, false) => near.fill(INF),
-            }
-            for (v, &n) in row.iter_mut().zip(&near) {
-                *v = (*v).min(n.saturating_add(1));
+            // The neighbours in earlier rows: the row before and the slab below.
+            for ((v, &a), &b) in row.iter_mut().zip(&before).zip(&below[y * nx..][..nx]) {
+                *v = (*v).min(a.min(b).saturating_add(1));
             }
             // The voxel before in the row, in order (a chain along the row); in `u32` so that the
             // chain has no saturation test (a value is at most INF, so the minimum is too).
@@ -210,9 +202,7 @@ pub fn neighbour_min(field: &mut [u8], dims: [usize; 3], back: bool) {
     // neighbouring lines (or `here` itself at the border).
     let combine = |out: &mut [u8], here: &[u8], ahead: &[u8], behind: &[u8]| {
         if back {
-            for (((o, &h), &a), &b) in out.iter_mut().zip(here).zip(ahead).zip(behind) {
-                *o = h.min(a).min(b);
-            }
+            min3(out, here, ahead, behind);
         } else {
             for ((o, &h), &a) in out.iter_mut().zip(here).zip(ahead) {
                 *o = h.min(a);
@@ -228,12 +218,10 @@ pub fn neighbour_min(field: &mut [u8], dims: [usize; 3], back: bool) {
                     continue;
                 }
                 copy.copy_from_slice(row);
-                let n = nx - 1;
                 if back {
-                    row[0] = copy[0].min(copy[1]);
-                    combine(&mut row[1..n], &copy[1..n], &copy[2..], &copy[..n - 1]);
-                    row[n] = copy[n].min(copy[n - 1]);
+                    min3_x(copy, row);
                 } else {
+                    let n = nx - 1;
                     combine(&mut row[..n], &copy[..n], &copy[1..], &[]);
                 }
             }
