@@ -320,6 +320,14 @@ pub struct RenderArgs {
     #[arg(long)]
     pub no_occupancy: bool,
 
+    /// Leap through empty space by each cell's distance to material in any direction, as the
+    /// dissertation's distance coding does, instead of by how far ahead of the cell space is empty
+    /// in the direction the rays go (by default methods `old` and `new` make that, a byte per voxel
+    /// for each octant of directions a view uses, once per coding). For comparisons; the image is
+    /// the same.
+    #[arg(long)]
+    pub no_octant_leaps: bool,
+
     /// SIMD lanes for sampling: auto (the widest this CPU has), scalar, avx2 or avx512. Every path
     /// gives the same image bytes; a path the CPU lacks falls back to the next narrower one.
     /// [default: auto]

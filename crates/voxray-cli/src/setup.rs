@@ -59,8 +59,10 @@ fn parse_scalar_type(s: &str) -> Result<ScalarType> {
 }
 
 /// Bytes per voxel the render pipeline needs beyond the loaded data, at its peak: classified
-/// opacity (2), per-voxel colour (up to 4), the coding array (1) and the encoder's temporaries (5).
-const PIPELINE_BYTES_PER_VOXEL: u128 = 12;
+/// opacity (2), per-voxel colour (up to 4), the coding array (1) and then either the encoder's
+/// temporaries (5) or, once rendering, the octants' leap codes (up to 8, one per octant of view
+/// directions used).
+const PIPELINE_BYTES_PER_VOXEL: u128 = 15;
 
 /// Loads the input (see [`load_raw_input`]), applies `--resample`, and checks that classifying,
 /// encoding and rendering it fits the memory cap.
@@ -273,6 +275,7 @@ impl Job {
             },
             dense_run: args.dense_run.unwrap_or(defaults.dense_run),
             occupancy: !args.no_occupancy,
+            octant_leaps: !args.no_octant_leaps,
         };
         let encoder = parse_encoder(args.encoder.as_deref().unwrap_or("taylor"))?;
         let material = Material::default();

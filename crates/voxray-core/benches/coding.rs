@@ -1,5 +1,6 @@
 //! Criterion micro-benchmarks of the coding rebuild a transfer-function change costs: the min–max
-//! transform alone and whole codings (space leaping only, and with Taylor EDC) of the phantom.
+//! transform alone, whole codings (space leaping only, and with Taylor EDC) of the phantom, and an
+//! octant's leap codes.
 //! Inputs are built outside the timed loops. Run with `cargo bench -p voxray-core --bench coding`.
 
 #![allow(missing_docs, clippy::unwrap_used)]
@@ -7,6 +8,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use voxray_core::accel::minmax::{INF, distance_3d, transform_3d};
+use voxray_core::accel::octant::octant_codes;
 use voxray_core::accel::{Coding, Encoder};
 use voxray_core::{phantom, transfer};
 
@@ -34,6 +36,9 @@ fn benches(c: &mut Criterion) {
     });
     g.bench_function("coding, space leaping", |b| b.iter(|| Coding::build(black_box(&o), Encoder::None, 0.015)));
     g.bench_function("coding, Taylor EDC", |b| b.iter(|| Coding::build(black_box(&o), Encoder::Taylor, 0.015)));
+    let coding = Coding::build(&o, Encoder::None, 0.015);
+    let (bricked, bricks) = coding.bricked();
+    g.bench_function("octant leap codes", |b| b.iter(|| octant_codes(black_box(bricked), bricks, dims, 5)));
     g.finish();
 }
 

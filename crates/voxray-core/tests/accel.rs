@@ -11,7 +11,7 @@ use voxray_core::accel::intervals::Interval;
 use voxray_core::accel::{Coding, Encoder, MAX_DISTANCE, NON_EMPTY};
 use voxray_core::camera::{Camera, Placement, Projection, Ray, orbit_direction};
 use voxray_core::image::error_percent;
-use voxray_core::raycast::{Kernel, Method, RenderSettings, Scene, SegmentMode, render};
+use voxray_core::raycast::{Kernel, Method, RenderSettings, Scene, SegmentMode, Simd, Stats as RenderStats, render};
 use voxray_core::shade::{Light, Material};
 use voxray_core::transfer::{OPACITY_ONE, OpacityVolume, VoxelColor, classify};
 use voxray_core::{Volume, phantom};
@@ -203,6 +203,62 @@ proptest! {
         prop_assert_eq!(a.stats.samples, b.stats.samples);
         prop_assert!(a.stats.rays_hit <= b.stats.rays_hit);
     }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    /// Leaping by the octant's codes (how far ahead of a cell space is empty) takes the samples of
+    /// leaping by the distance to material, so the same bytes and statistics but the fetches, for
+    /// any view (inside the volume too, where groups of rays straddle octants) and either method,
+    /// on random volumes and the blobs; the SIMD paths and the scalar one alike.
+    #[test]
+    fn octant_leaps_change_no_pixel(
+        az in 0.0f64..360.0, el in -80.0f64..80.0, perspective in any::<bool>(), zoom in 0.3f64..6.0,
+        new in any::<bool>(), ert in prop_oneof![Just(1.0), 0.3f64..0.99], blobs in any::<bool>(),
+        dims in (4usize..24, 4usize..24, 4usize..24),
+        cells in proptest::collection::vec(prop_oneof![6 => Just(0u16), 1 => 1u16..=65535], 1..300),
+        simd in prop_oneof![Just(Simd::Auto), Just(Simd::Scalar), Just(Simd::Avx2)],
+    ) {
+        let o = if blobs { sparse_blobs() } else { random_volume([dims.0, dims.1, dims.2], &cells) };
+        let coding = Coding::build(&o, Encoder::Taylor, 0.015);
+        let method = if new { Method::New } else { Method::Old };
+        let on = scene(&o, &coding, RenderSettings { simd, ..settings(method, ert) });
+        let off = scene(&o, &coding, RenderSettings { simd, octant_leaps: false, ..settings(method, ert) });
+        let p = if perspective { Projection::Perspective { fov_y_deg: 50.0 } } else { Projection::Orthographic { height: 1.0 } };
+        let cam = Camera::orbit(on.center(), on.radius(), az, el, zoom, p);
+        let (a, b) = (render(&on, &cam, 60, 50), render(&off, &cam, 60, 50));
+        prop_assert!(a.image == b.image, "octant leaps changed the image");
+        prop_assert_eq!(
+            RenderStats { fetches: 0, time_ms: 0.0, ..a.stats },
+            RenderStats { fetches: 0, time_ms: 0.0, ..b.stats }
+        );
+    }
+}
+
+/// And they leap further: from outside, across the blobs' empty space, in fewer fetches; the walk
+/// uses the octant of each group's rays only (a view from every octant).
+#[test]
+fn octant_leaps_take_fewer_fetches() {
+    let o = sparse_blobs();
+    let coding = Coding::build(&o, Encoder::Taylor, 0.015);
+    for method in [Method::Old, Method::New] {
+        for (az, el) in [(30.0, 20.0), (120.0, 35.0), (210.0, -25.0), (300.0, -40.0)] {
+            let on = scene(&o, &coding, settings(method, 0.95));
+            let off = scene(&o, &coding, RenderSettings { octant_leaps: false, ..settings(method, 0.95) });
+            let cam = camera(&on, az, el, true);
+            let (a, b) = (render(&on, &cam, 64, 64), render(&off, &cam, 64, 64));
+            assert_eq!(a.image, b.image);
+            assert!(
+                a.stats.fetches * 10 < b.stats.fetches * 8,
+                "{} at ({az}, {el}): {} fetches with octant leaps, {} without",
+                method.name(),
+                a.stats.fetches,
+                b.stats.fetches
+            );
+        }
+    }
+    assert!(coding.octants_made() == 4, "{} octants made", coding.octants_made());
 }
 
 /// And it does leave rays out: from outside, most of the box's rays pass between the blobs.

@@ -17,6 +17,7 @@ pub mod blocks;
 pub mod edc;
 pub mod intervals;
 pub mod minmax;
+pub mod octant;
 
 use std::time::Instant;
 
@@ -172,6 +173,19 @@ pub struct Coding {
     encoder: Encoder,
     bound: f64,
     stats: EncodeStats,
+    /// Each octant's leap codes ([`octant`]), made when a render first asks.
+    octants: Octants,
+}
+
+/// The octant arrays made so far: derived from the codes, so two codings with the same codes are
+/// equal whichever they have made.
+#[derive(Clone, Debug, Default)]
+struct Octants([std::sync::OnceLock<Vec<u8>>; 8]);
+
+impl PartialEq for Octants {
+    fn eq(&self, _: &Octants) -> bool {
+        true
+    }
 }
 
 impl Coding {
@@ -237,7 +251,7 @@ impl Coding {
         let bricks = Bricks::new(dims);
         let bricked = bricks.brick(&codes, dims);
         let blocks = Blocks::from_codes(&codes, dims);
-        Coding { dims, bricks, bricked, blocks, encoder, bound, stats }
+        Coding { dims, bricks, bricked, blocks, encoder, bound, stats, octants: Octants::default() }
     }
 
     /// Reassembles a coding array from stored parts (the encoding cache), checking sizes.
@@ -266,6 +280,16 @@ impl Coding {
     /// The codes in [`Bricks`] layout (with [`Bricks::PAD`] bytes after them), and the layout.
     pub fn bricked(&self) -> (&[u8], Bricks) {
         (&self.bricked, self.bricks)
+    }
+    /// The leap codes for rays of `octant` ([`octant::octant_of`] of their index-space direction),
+    /// in [`Coding::bricked`]'s layout: made on the first call for that octant (about a byte per
+    /// voxel, kept with the coding).
+    pub fn octant_bricked(&self, octant: usize) -> &[u8] {
+        self.octants.0[octant & 7].get_or_init(|| octant::octant_codes(&self.bricked, self.bricks, self.dims, octant & 7))
+    }
+    /// The octants whose leap codes have been made.
+    pub fn octants_made(&self) -> usize {
+        self.octants.0.iter().filter(|o| o.get().is_some()).count()
     }
     /// Which blocks of cells can give a sample non-zero opacity.
     pub fn blocks(&self) -> &Blocks {

@@ -9,6 +9,7 @@
 //! and every skipped one has opacity 0, so the two images are bit-identical.
 
 use glam::{Vec3, Vec3A};
+use rayon::prelude::*;
 
 use super::lanes::{
     self, AHEAD, Batch, Evaluated, HALF, LANES, LaneContext, LeapContext, LeapLanes, RayLine, SEGMENT, Simd, WALKERS,
@@ -425,6 +426,10 @@ pub struct Kernel<'a> {
     sampler: Sampler<'a>,
     shader: &'a Shader,
     codes: Option<(&'a [u8], Bricks)>,
+    /// The coding, for the octants' leap codes ([`crate::accel::octant`]).
+    coding: Option<&'a crate::accel::Coding>,
+    /// Whether groups of rays leap by their octant's codes ([`RenderSettings::octant_leaps`]).
+    octant_leaps: bool,
     dims: [usize; 3],
     method: Method,
     /// Whether walkers cut coherent segments: method `new` on a coding with coherence distances.
@@ -496,6 +501,8 @@ impl<'a> Kernel<'a> {
             sampler: Sampler::new(scene.opacity, s.interpolation),
             shader: &scene.shader,
             codes,
+            coding: scene.coding,
+            octant_leaps: s.octant_leaps && matches!(s.method, Method::Old | Method::New),
             dims: d,
             method: s.method,
             coherent: s.method == Method::New && scene.coding.is_some_and(|c| c.encoder() != Encoder::None),
@@ -747,17 +754,49 @@ impl<'a> Kernel<'a> {
         Some((k0, k1, line))
     }
 
+    /// The leap codes of the octant every ray of `rays` lies in (their index-space directions'
+    /// signs agree), for the accelerated methods; `None` where they do not agree or no walk reads
+    /// codes (the coding's own codes then serve).
+    pub(crate) fn group_octant(&self, rays: &[Ray]) -> Option<&'a [u8]> {
+        let coding = self.coding.filter(|_| self.octant_leaps)?;
+        let mut octants = rays.iter().map(|r| self.octant(r));
+        let first = octants.next()?;
+        octants.all(|o| o == first).then(|| coding.octant_bricked(first))
+    }
+
+    /// The octant of `ray`'s index-space direction, as its line holds it.
+    fn octant(&self, ray: &Ray) -> usize {
+        crate::accel::octant::octant_of((self.index_from_scene.0 * ray.dir).as_vec3().into())
+    }
+
+    /// Makes the leap codes of the octants of `rays` (side by side) where the walk uses them.
+    pub(crate) fn prepare_octants(&self, rays: &[Ray]) {
+        if let Some(coding) = self.coding.filter(|_| self.octant_leaps) {
+            let mut octants: Vec<usize> = rays.iter().map(|r| self.octant(r)).collect();
+            octants.sort_unstable();
+            octants.dedup();
+            octants.par_iter().for_each(|&o| {
+                coding.octant_bricked(o);
+            });
+        }
+    }
+
     /// Starts a ray: `None` if it misses the volume.
     #[inline(always)]
-    fn begin(&self, ray: &Ray, stats: &mut Stats) -> Option<RayWalk<'a>> {
+    fn begin(&self, ray: &Ray, stats: &mut Stats, octant: Option<&'a [u8]>) -> Option<RayWalk<'a>> {
         stats.rays += 1;
         let (k0, k1, line) = self.locate(ray)?;
         stats.rays_hit += 1;
         let walker = match (self.method, self.codes) {
             (Method::Reference, _) | (_, None) => None,
-            (_, Some((codes, bricks))) => {
-                Some(Walker::new(codes, bricks, self.dims, line.d * line.step, self.coherent, self.dense_run))
-            }
+            (_, Some((codes, bricks))) => Some(Walker::new(
+                octant.unwrap_or(codes),
+                bricks,
+                self.dims,
+                line.d * line.step,
+                self.coherent,
+                self.dense_run,
+            )),
         };
         Some(RayWalk {
             walker,
@@ -979,8 +1018,8 @@ impl<'a> Kernel<'a> {
 
     /// Casts one ray one sample at a time: the scalar path, without batches (the same samples,
     /// composited in the same order, as [`Kernel::cast_group`]).
-    pub(crate) fn cast_one(&self, ray: &Ray, stats: &mut Stats) -> [f32; 4] {
-        let Some(w) = self.begin(ray, stats) else { return self.miss() };
+    pub(crate) fn cast_one(&self, ray: &Ray, stats: &mut Stats, octant: Option<&'a [u8]>) -> [f32; 4] {
+        let Some(w) = self.begin(ray, stats, octant) else { return self.miss() };
         let mut acc = Accumulator::EMPTY;
         // The far end of the last coherent segment, reused as the next one's start (`sampleBuffered`).
         let mut buffered: Option<(i64, Sample)> = None;
@@ -1056,8 +1095,10 @@ impl<'a> Kernel<'a> {
         // The rays whose empty intervals SIMD lanes take (their lanes of `leap` are set here;
         // the others are never live, so what they hold does not matter).
         let mut vector = 0u64;
+        let octant = self.group_octant(rays);
+        let group_leap = self.leap.as_ref().map(|ctx| LeapContext { codes: octant.unwrap_or(ctx.codes), ..*ctx });
         for (g, ray) in rays.iter().enumerate() {
-            walks[g] = self.begin(ray, stats);
+            walks[g] = self.begin(ray, stats, octant);
             if let Some(w) = &mut walks[g] {
                 w.cap = *first;
                 scratch[g].ahead.k = Ahead::NONE.k;
@@ -1109,7 +1150,7 @@ impl<'a> Kernel<'a> {
                 }
             }
             // Rays in SIMD lanes walk their whole batch inside `leap`; the others step in turn.
-            if let Some(ctx) = &self.leap {
+            if let Some(ctx) = &group_leap {
                 let live = planning & vector;
                 for g in rays_of(live) {
                     if let Some(w) = &walks[g] {
@@ -1341,12 +1382,14 @@ impl<'a> Kernel<'a> {
         if alpha > 0.0 { alpha + self.sampler.gradient(p).x } else { 0.0 }
     }
 
-    /// The intervals one ray is cut into, from its first sample to its last (no early termination):
-    /// for testing the interval contract.
+    /// The intervals one ray is cut into, from its first sample to its last (no early termination),
+    /// leaping by its octant's codes where the settings have it do so: for testing the interval
+    /// contract.
     pub fn intervals(&self, ray: &Ray) -> Vec<(i64, Interval)> {
         let (Some((k0, k1, line)), Some((codes, bricks))) = (self.locate(ray), self.codes) else {
             return Vec::new();
         };
+        let codes = self.group_octant(std::slice::from_ref(ray)).unwrap_or(codes);
         let w = Walker::new(codes, bricks, self.dims, line.d * line.step, self.coherent, self.dense_run);
         let mut out = Vec::new();
         let mut k = k0;

@@ -61,6 +61,13 @@ pub struct RenderSettings {
     /// their pixels are the background either way): on by default, off to compare.
     #[serde(default = "default_occupancy")]
     pub occupancy: bool,
+    /// Leap by how far ahead of each cell space is empty, for the octant of directions a group of
+    /// rays shares, rather than by the distance to material in any direction (methods `old` and
+    /// `new`; the same samples, image and statistics but for fewer fetches,
+    /// [`crate::accel::octant`]): on by default, off to compare. Each octant a render uses costs
+    /// about a byte per voxel, made once per coding.
+    #[serde(default = "default_occupancy")]
+    pub octant_leaps: bool,
 }
 
 /// [`RenderSettings::dense_run`]'s default: half a batch of lanes, measured best on the BENCH.md
@@ -110,6 +117,7 @@ impl Default for RenderSettings {
             simd: Simd::Auto,
             dense_run: DEFAULT_DENSE_RUN,
             occupancy: true,
+            octant_leaps: true,
         }
     }
 }
@@ -476,8 +484,9 @@ fn cast_band(
 ) {
     if kernel.simd() == Simd::Scalar {
         band_groups(pixels, spans, occupied, y0, |rays, at| {
+            let octant = kernel.group_octant(rays);
             for (ray, &(y, x)) in rays.iter().zip(at) {
-                px[(y - y0) * width + x] = kernel.cast_one(ray, stats);
+                px[(y - y0) * width + x] = kernel.cast_one(ray, stats, octant);
             }
         });
         return;
@@ -543,6 +552,12 @@ pub fn render_with_progress(
     let pixels = camera.pixels(width, height);
     let spans = footprint(scene, &pixels, width, height);
     let occupied = occupancy(scene, &pixels, width, height);
+    // The octants' leap codes the frame's corner rays need, side by side (others are made when a
+    // group first asks).
+    if width > 0 && height > 0 {
+        let corners = [(0, 0), (width - 1, 0), (0, height - 1), (width - 1, height - 1)];
+        kernel.prepare_octants(&corners.map(|(x, y)| pixels.ray(x, y)));
+    }
     // Pixels outside the footprint miss the volume, and those outside the occupied blocks' meet
     // only opacity 0: background, without a ray.
     let mut image = Image::filled(width, height, kernel.miss());

@@ -613,6 +613,7 @@ impl Default for LeapLanes {
 }
 
 /// The coding array as [`leap`] reads it.
+#[derive(Clone, Copy)]
 pub(crate) struct LeapContext<'a> {
     /// Bricked codes, followed by at least 3 bytes of padding.
     pub codes: &'a [u8],
