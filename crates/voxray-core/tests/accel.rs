@@ -113,14 +113,14 @@ proptest! {
         }
     }
 
-    /// The interval contract: contiguous, inside the ray's samples, no non-zero sample inside Empty;
-    /// method `new`'s ordinary runs no longer than the minimum run (one sample in the
-    /// dissertation's walk).
+    /// The interval contract, on every ray of a small image (each leaping by its octant's codes):
+    /// contiguous, inside the ray's samples, no non-zero sample inside Empty; method `new`'s
+    /// ordinary runs no longer than the minimum run (one sample in the dissertation's walk).
     #[test]
     fn intervals_keep_their_contract(
         dims in (3usize..16, 3usize..16, 3usize..16),
         cells in proptest::collection::vec(prop_oneof![3 => Just(0u16), 1 => 1u16..=65535], 1..100),
-        az in 0.0f64..360.0, el in -80.0f64..80.0, px in 0usize..9, py in 0usize..9,
+        az in 0.0f64..360.0, el in -80.0f64..80.0,
         method in prop_oneof![Just(Method::Old), Just(Method::New)],
         dense_run in prop_oneof![Just(1u32), Just(8), 1u32..20],
     ) {
@@ -128,37 +128,39 @@ proptest! {
         let coding = Coding::build(&o, Encoder::Taylor, 0.015);
         let s = scene(&o, &coding, RenderSettings { dense_run, ..settings(method, 1.0) });
         let cam = camera(&s, az, el, true);
-        let ray: Ray = cam.ray(px, py, 9, 9);
         let kernel = Kernel::new(&s);
-        let Some((k0, k1)) = kernel.range(&ray) else { return Ok(()) };
-        let intervals = kernel.intervals(&ray);
-        let mut expect = k0;
-        for (k, iv) in &intervals {
-            prop_assert_eq!(*k, expect, "intervals must be contiguous");
-            match *iv {
-                Interval::Empty { end } => {
-                    prop_assert!(end > *k);
-                    for j in *k..end.min(k1 + 1) {
-                        prop_assert_eq!(kernel.sample_opacity(&ray, j), 0.0, "sample {} inside Empty is not empty", j);
+        for (px, py) in (0..9).flat_map(|y| (0..9).map(move |x| (x, y))) {
+            let ray: Ray = cam.ray(px, py, 9, 9);
+            let Some((k0, k1)) = kernel.range(&ray) else { continue };
+            let intervals = kernel.intervals(&ray);
+            let mut expect = k0;
+            for (k, iv) in &intervals {
+                prop_assert_eq!(*k, expect, "intervals must be contiguous");
+                match *iv {
+                    Interval::Empty { end } => {
+                        prop_assert!(end > *k);
+                        for j in *k..end.min(k1 + 1) {
+                            prop_assert_eq!(kernel.sample_opacity(&ray, j), 0.0, "sample {} inside Empty is not empty", j);
+                        }
+                        expect = end;
                     }
-                    expect = end;
-                }
-                Interval::Coherent { end } => {
-                    prop_assert!(method == Method::New);
-                    prop_assert!(end >= k + 2 && end <= k1, "coherent segment {}..{} must end inside the volume (last {})", k, end, k1);
-                    expect = end;
-                }
-                Interval::Dense { end } => {
-                    prop_assert!(end > *k && end <= k1 + 1, "dense run {}..{} must stay inside the volume (last {})", k, end, k1);
-                    prop_assert!(
-                        method == Method::Old || end - k <= dense_run as i64,
-                        "method new's ordinary run {}..{} is longer than the minimum run {}", k, end, dense_run
-                    );
-                    expect = end;
+                    Interval::Coherent { end } => {
+                        prop_assert!(method == Method::New);
+                        prop_assert!(end >= k + 2 && end <= k1, "coherent segment {}..{} must end inside the volume (last {})", k, end, k1);
+                        expect = end;
+                    }
+                    Interval::Dense { end } => {
+                        prop_assert!(end > *k && end <= k1 + 1, "dense run {}..{} must stay inside the volume (last {})", k, end, k1);
+                        prop_assert!(
+                            method == Method::Old || end - k <= dense_run as i64,
+                            "method new's ordinary run {}..{} is longer than the minimum run {}", k, end, dense_run
+                        );
+                        expect = end;
+                    }
                 }
             }
+            prop_assert!(expect > k1, "intervals stop at {} before the last sample {}", expect, k1);
         }
-        prop_assert!(expect > k1, "intervals stop at {} before the last sample {}", expect, k1);
     }
 }
 

@@ -70,11 +70,16 @@ impl Case {
         for simd in simd_paths() {
             let f = self.render(RenderSettings { simd, ..base }, az, el, perspective, size);
             prop_assert!(f.image == scalar.image, "{} image differs from scalar", simd.name());
-            // Time, and what the batched walk does ahead of an early termination, differ by path.
+            // Time, and what the batched walk does ahead of an early termination, differ by path;
+            // without early termination the walks are the same, fetches too (the lanes leap as
+            // far as the scalar walker).
+            let ert = base.early_termination < 1.0;
             let strip = |mut s: voxray_core::raycast::Stats| {
                 s.time_ms = 0.0;
-                s.fetches = 0;
                 s.evaluated = 0;
+                if ert {
+                    s.fetches = 0;
+                }
                 s
             };
             prop_assert_eq!(strip(f.stats), strip(scalar.stats), "{} statistics differ", simd.name());

@@ -6,10 +6,13 @@
 //! - intervals are contiguous: each starts where the previous one ended;
 //! - an `Empty` interval contains no sample of non-zero opacity — exactly, not approximately. A
 //!   sample at `p` reads the 8 corners of the cell at `⌊p⌋`, and that voxel's code is the cell's
-//!   chessboard distance `d` to non-empty voxels. A sample within chessboard distance `s` of `p`
-//!   reads corners within `⌈s⌉` of the cell's corners, all empty while `⌈s⌉ ≤ d − 1`; with `d ≥ 1`
-//!   the sample at `p` itself is 0 and is not even read. The skip keeps a margin below `d − 1` for
-//!   the rounding of positions;
+//!   chessboard distance `d` to non-empty voxels: every cell within `d − 1` of it is empty (so is
+//!   every cell of the cube of side `d` anchored at it and extending the way the ray goes, which
+//!   is all an octant's code `d` says, [`super::octant`]). Along each axis the ray moves the
+//!   way it goes, so its later samples stay in empty cells while each coordinate has moved less
+//!   than `d − f` from `p`, `f` being `p`'s fraction within its cell counted the way the ray goes;
+//!   with `d ≥ 1` the sample at `p` itself is 0 and is not even read. The skip keeps a margin
+//!   below that for the rounding of positions;
 //! - a `Coherent` interval ends no later than the ray's last sample in the volume (trimmed at exit).
 
 use glam::Vec3;
@@ -72,6 +75,13 @@ impl Method {
 /// Margin (in voxels) kept below the exact leap bound for the rounding of sample positions.
 const ROUNDING_MARGIN: f64 = 1e-3;
 
+/// [`ROUNDING_MARGIN`] as the leap's `f32` arithmetic takes it.
+pub(crate) const LEAP_MARGIN: f32 = 1e-3;
+
+/// Samples per voxel along an axis the ray does not move along (so large that the axis never
+/// bounds a leap, yet finite).
+pub(crate) const STILL: f32 = 1e30;
+
 /// Fraction bits of the walker's fixed-point samples-per-voxel.
 pub(crate) const FIXED: u32 = 16;
 
@@ -91,6 +101,10 @@ pub struct Walker<'a> {
     per_voxel: i64,
     /// The rounding margin in the same units, rounded up.
     margin: i64,
+    /// Samples per voxel of movement along each axis (`1 / |step|`, [`STILL`] where the ray does
+    /// not move along it), and the axes along which it goes down: for leaps through empty cells.
+    along: [f32; 3],
+    down: [bool; 3],
     coherent: bool,
     /// Samples an ordinary step takes at least (the dissertation's walk: 1).
     run: i64,
@@ -115,21 +129,40 @@ impl<'a> Walker<'a> {
             max: Vec3::new((dims[0] - 1) as f32, (dims[1] - 1) as f32, (dims[2] - 1) as f32),
             per_voxel: fixed(1.0 / step_in_index.abs().max_element() as f64),
             margin: fixed(ROUNDING_MARGIN / step_in_index.abs().max_element() as f64) + 1,
+            along: step_in_index.abs().to_array().map(|s| if s > 0.0 { (1.0 / s).min(STILL) } else { STILL }),
+            down: step_in_index.to_array().map(|s| s < 0.0),
             coherent,
             run: run.max(1) as i64,
         }
     }
 
-    /// The fixed-point samples per voxel and rounding margin (for walkers in SIMD lanes).
-    pub(crate) fn counts(&self) -> (i64, i64) {
-        (self.per_voxel, self.margin)
+    /// The samples per voxel along each axis and the axes the ray goes down (for walkers in SIMD
+    /// lanes, which leap as [`Walker::leap`] does).
+    pub(crate) fn leap_terms(&self) -> ([f32; 3], [bool; 3]) {
+        (self.along, self.down)
     }
 
     /// The interval starting at sample `k`, at index-space position `p`; `last` is the ray's last
     /// sample index inside the volume.
     #[inline]
     pub fn at(&self, p: Vec3, k: i64, last: i64) -> Interval {
-        self.interval(self.code_at(p), k, last)
+        self.interval(self.code_at(p), k, last, || p)
+    }
+
+    /// How many samples after the one at `p` (whose cell's code is the empty distance `d`) lie in
+    /// empty cells, at least: the most `j` with `j·|step|` below `d − f − margin` along every axis
+    /// (`f`: `p`'s fraction within its cell, the way the ray goes), in `f32` operations in this
+    /// order (the SIMD walker takes the same).
+    #[inline]
+    pub(crate) fn leap(&self, d: u8, p: Vec3) -> i64 {
+        let p = p.clamp(Vec3::ZERO, self.max).to_array();
+        let room = |a: usize| {
+            let cell = p[a] as usize as f32;
+            let f = if self.down[a] { cell + 1.0 - p[a] } else { p[a] - cell };
+            d as f32 * self.along[a] - (f + LEAP_MARGIN) * self.along[a]
+        };
+        // Truncation is the floor for the non-negative values kept.
+        (room(0).min(room(1)).min(room(2)).max(0.0) as i64).min(1 << 24)
     }
 
     /// The code of the cell holding `p`: its base voxel, `p` clamped and truncated as the sampler
@@ -140,16 +173,14 @@ impl<'a> Walker<'a> {
         self.codes[self.bricks.index(p.x as usize, p.y as usize, p.z as usize)]
     }
 
-    /// The interval starting at sample `k` whose cell has code `code` ([`Walker::code_at`]).
+    /// The interval starting at sample `k` whose cell has code `code` ([`Walker::code_at`]); `p`
+    /// gives the sample's index-space position where the code is an empty distance.
     #[inline]
-    pub fn interval(&self, code: u8, k: i64, last: i64) -> Interval {
+    pub fn interval(&self, code: u8, k: i64, last: i64, p: impl FnOnce() -> Vec3) -> Interval {
         let d = (code & MAX_DISTANCE) as i64;
         if code & NON_EMPTY == 0 {
             if d >= 1 {
-                // Samples k + j with j·step ≤ d − 1 − margin read only empty voxels (the integer
-                // arithmetic only ever rounds j down).
-                let j = (((d - 1) * self.per_voxel - self.margin) >> FIXED).max(0);
-                return Interval::Empty { end: k + j + 1 };
+                return Interval::Empty { end: k + self.leap(code, p()) + 1 };
             }
         } else if d >= 1 {
             if !self.coherent {

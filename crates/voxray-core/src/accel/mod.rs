@@ -285,7 +285,8 @@ impl Coding {
     /// in [`Coding::bricked`]'s layout: made on the first call for that octant (about a byte per
     /// voxel, kept with the coding).
     pub fn octant_bricked(&self, octant: usize) -> &[u8] {
-        self.octants.0[octant & 7].get_or_init(|| octant::octant_codes(&self.bricked, self.bricks, self.dims, octant & 7))
+        self.octants.0[octant & 7]
+            .get_or_init(|| octant::octant_codes(&self.bricked, self.bricks, self.dims, octant & 7))
     }
     /// The octants whose leap codes have been made.
     pub fn octants_made(&self) -> usize {

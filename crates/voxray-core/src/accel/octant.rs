@@ -149,7 +149,8 @@ mod tests {
                 let side = live
                     .iter()
                     .filter_map(|j| {
-                        let d: [i64; 3] = std::array::from_fn(|a| if octant >> a & 1 == 1 { p[a] - j[a] } else { j[a] - p[a] });
+                        let d: [i64; 3] =
+                            std::array::from_fn(|a| if octant >> a & 1 == 1 { p[a] - j[a] } else { j[a] - p[a] });
                         d.iter().all(|&d| d >= 0).then(|| d.into_iter().max().unwrap())
                     })
                     .min()

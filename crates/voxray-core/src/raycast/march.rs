@@ -254,7 +254,7 @@ impl RayWalk<'_> {
             _ if k < self.run_end => Interval::Dense { end: self.run_end },
             Some(w) => {
                 stats.fetches += 1;
-                w.interval(code.unwrap_or_else(|| w.code_at(self.at(k).0)), k, self.k1)
+                w.interval(code.unwrap_or_else(|| w.code_at(self.at(k).0)), k, self.k1, || self.at(k).0)
             }
             None => Interval::Dense { end: self.k1 + 1 },
         };
@@ -1107,15 +1107,16 @@ impl<'a> Kernel<'a> {
                 None => pixels[g] = self.miss(),
                 Some(w) => {
                     if let (Some(_), Some(walker)) = (&self.leap, &w.walker) {
-                        let (per_voxel, margin) = walker.counts();
-                        // Lane arithmetic is 32-bit: (d − 1)·per_voxel with d < 128, and k.
-                        if per_voxel < 1 << 23 && margin < 1 << 23 && w.k >= 0 && w.k1 < 1 << 30 {
+                        let (along, down) = walker.leap_terms();
+                        // Lane arithmetic is 32-bit: a leap of d < 128 voxels along the axis the
+                        // ray moves most along is under 2¹⁴ samples, and k.
+                        if along.iter().any(|&s| s < 128.0) && w.k >= 0 && w.k1 < 1 << 30 {
                             leap.k1[g] = w.k1 as i32;
-                            leap.per_voxel[g] = per_voxel as i32;
-                            leap.margin[g] = margin as i32;
                             for a in 0..3 {
                                 leap.o[a][g] = w.line.o[a];
                                 leap.d[a][g] = w.line.d[a];
+                                leap.along[a][g] = along[a];
+                                leap.down[a][g] = -(down[a] as i32);
                             }
                             vector |= 1u64 << g;
                         }

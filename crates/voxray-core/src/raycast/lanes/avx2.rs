@@ -96,10 +96,6 @@ unsafe impl Lanes for Avx2 {
         }
     }
     #[inline(always)]
-    fn isub(a: __m256i, b: __m256i) -> __m256i {
-        unsafe { _mm256_sub_epi32(a, b) }
-    }
-    #[inline(always)]
     fn iand(a: __m256i, b: __m256i) -> __m256i {
         unsafe { _mm256_and_si256(a, b) }
     }

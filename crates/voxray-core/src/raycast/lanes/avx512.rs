@@ -91,10 +91,6 @@ unsafe impl Lanes for Avx512 {
         bits as __mmask16
     }
     #[inline(always)]
-    fn isub(a: __m512i, b: __m512i) -> __m512i {
-        unsafe { _mm512_sub_epi32(a, b) }
-    }
-    #[inline(always)]
     fn iand(a: __m512i, b: __m512i) -> __m512i {
         unsafe { _mm512_and_si512(a, b) }
     }

@@ -18,7 +18,7 @@ mod pair;
 
 use serde::{Deserialize, Serialize};
 
-use crate::accel::intervals::FIXED;
+use crate::accel::intervals::LEAP_MARGIN;
 use crate::shade::KernelLight;
 use crate::transfer::OPACITY_ONE;
 
@@ -548,7 +548,6 @@ pub(crate) unsafe trait Lanes {
     fn imul(a: Self::I, b: Self::I) -> Self::I;
     fn ilt(a: Self::I, b: Self::I) -> Self::M;
     fn iselect(m: Self::M, t: Self::I, f: Self::I) -> Self::I;
-    fn isub(a: Self::I, b: Self::I) -> Self::I;
     fn iand(a: Self::I, b: Self::I) -> Self::I;
     fn ior(a: Self::I, b: Self::I) -> Self::I;
     fn imax(a: Self::I, b: Self::I) -> Self::I;
@@ -592,8 +591,10 @@ pub(crate) struct LeapLanes {
     pub k1: [i32; WALKERS],
     pub o: [[f32; WALKERS]; 3],
     pub d: [[f32; WALKERS]; 3],
-    pub per_voxel: [i32; WALKERS],
-    pub margin: [i32; WALKERS],
+    /// Samples per voxel along each axis, and −1 where the ray goes down it (else 0):
+    /// [`Walker::leap`](crate::accel::intervals::Walker)'s terms.
+    pub along: [[f32; WALKERS]; 3],
+    pub down: [[i32; WALKERS]; 3],
     /// The code each lane last read.
     pub code: [i32; WALKERS],
 }
@@ -605,8 +606,8 @@ impl Default for LeapLanes {
             k1: [0; WALKERS],
             o: [[0.0; WALKERS]; 3],
             d: [[0.0; WALKERS]; 3],
-            per_voxel: [0; WALKERS],
-            margin: [0; WALKERS],
+            along: [[0.0; WALKERS]; 3],
+            down: [[0; WALKERS]; 3],
             code: [0; WALKERS],
         }
     }
@@ -677,8 +678,9 @@ pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
     let o: [[L::F; 3]; V] = std::array::from_fn(|v| std::array::from_fn(|a| L::load(&lanes.o[a], first[v])));
     let d: [[L::F; 3]; V] = std::array::from_fn(|v| std::array::from_fn(|a| L::load(&lanes.d[a], first[v])));
     let end: [L::I; V] = std::array::from_fn(|v| L::iadd(L::iload(&lanes.k1, first[v]), one));
-    let per_voxel: [L::I; V] = std::array::from_fn(|v| L::iload(&lanes.per_voxel, first[v]));
-    let margin: [L::I; V] = std::array::from_fn(|v| L::iload(&lanes.margin, first[v]));
+    let along: [[L::F; 3]; V] = std::array::from_fn(|v| std::array::from_fn(|a| L::load(&lanes.along[a], first[v])));
+    let down: [[L::M; 3]; V] =
+        std::array::from_fn(|v| std::array::from_fn(|a| L::ilt(L::iload(&lanes.down[a], first[v]), L::isplat(0))));
     let mut k: [L::I; V] = std::array::from_fn(|v| L::iload(&lanes.k, first[v]));
     let mut live: [L::M; V] = std::array::from_fn(|v| L::from_bits(((live >> first[v]) & lane_bits) as u32));
     loop {
@@ -693,11 +695,19 @@ pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
             }
             any = true;
             // SAFETY: the caller pads the codes.
-            let c = unsafe { cell_codes::<L>(ctx, &o[v], &d[v], k[v], live[v]) };
+            let (c, [p, cell]) = unsafe { cell_codes::<L>(ctx, &o[v], &d[v], k[v], live[v]) };
             // An empty voxel at distance ≥ 1: codes 1 ..= 127.
             let empty = L::and(L::ilt(L::isplat(0), c), L::ilt(c, L::isplat(128)));
-            // `Walker::at`: j = max(((d − 1)·per_voxel − margin) >> FIXED, 0), next k = k + j + 1.
-            let j = L::imax(L::sar(L::isub(L::imul(L::isub(c, one), per_voxel[v]), margin[v]), FIXED), L::isplat(0));
+            // `Walker::leap`: j = max(min over the axes of d·along − (f + margin)·along, 0), f the
+            // position's fraction in its cell the way the ray goes; next k = k + j + 1.
+            let dist = L::to_float(c);
+            let mut room = L::splat(0.0);
+            for a in 0..3 {
+                let f = L::select(down[v][a], L::sub(L::add(cell[a], L::splat(1.0)), p[a]), L::sub(p[a], cell[a]));
+                let r = L::sub(L::mul(dist, along[v][a]), L::mul(L::add(f, L::splat(LEAP_MARGIN)), along[v][a]));
+                room = if a == 0 { r } else { L::min(room, r) };
+            }
+            let j = L::imax(L::to_int(room), L::isplat(0));
             stopped[v] = L::bits(L::and_not(live[v], empty));
             live[v] = L::and(live[v], empty);
             k[v] = L::iselect(live[v], L::iadd(k[v], L::iadd(j, one)), k[v]);
@@ -759,13 +769,22 @@ pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
 /// # Safety
 /// Runs with `L`'s instruction set; `ctx.codes` is padded by 3 bytes.
 #[inline(always)]
-unsafe fn cell_codes<L: Lanes>(ctx: &LeapContext, o: &[L::F; 3], d: &[L::F; 3], k: L::I, live: L::M) -> L::I {
+unsafe fn cell_codes<L: Lanes>(
+    ctx: &LeapContext,
+    o: &[L::F; 3],
+    d: &[L::F; 3],
+    k: L::I,
+    live: L::M,
+) -> (L::I, [[L::F; 3]; 2]) {
     let three = L::isplat(3);
     let t = L::mul(L::to_float(k), L::splat(ctx.step));
     let mut i = [L::isplat(0); 3];
+    let (mut clamped, mut cell) = ([L::splat(0.0); 3], [L::splat(0.0); 3]);
     for a in 0..3 {
         let p = L::add(o[a], L::mul(d[a], t));
-        i[a] = L::to_int(L::min(L::max(p, L::splat(0.0)), L::splat(ctx.max[a])));
+        clamped[a] = L::min(L::max(p, L::splat(0.0)), L::splat(ctx.max[a]));
+        i[a] = L::to_int(clamped[a]);
+        cell[a] = L::to_float(i[a]);
     }
     // `Bricks::index`.
     let bricks = L::iadd(
@@ -774,7 +793,8 @@ unsafe fn cell_codes<L: Lanes>(ctx: &LeapContext, o: &[L::F; 3], d: &[L::F; 3], 
     );
     let within = L::ior(L::ior(L::shl(L::iand(i[2], three), 4), L::shl(L::iand(i[1], three), 2)), L::iand(i[0], three));
     // SAFETY: clamped cells index inside the bricks; the caller pads them by 3 bytes.
-    L::iand(unsafe { L::gather_bytes(ctx.codes, L::iadd(bricks, within), live) }, L::isplat(0xff))
+    let codes = L::iand(unsafe { L::gather_bytes(ctx.codes, L::iadd(bricks, within), live) }, L::isplat(0xff));
+    (codes, [clamped, cell])
 }
 
 /// Samples whose codes [`codes_ahead`] reads at once.
@@ -822,7 +842,7 @@ pub(crate) unsafe fn codes_ahead_lanes<L: Lanes>(ctx: &LeapContext, line: &RayLi
     for at in (0..AHEAD).step_by(L::N) {
         let kv = L::iadd(L::isplat(k), L::iload(&STEPS, at));
         // SAFETY: as the caller vouches.
-        L::istore(unsafe { cell_codes::<L>(ctx, &o, &d, kv, all) }, out, at);
+        L::istore(unsafe { cell_codes::<L>(ctx, &o, &d, kv, all) }.0, out, at);
     }
 }
 

@@ -120,10 +120,6 @@ unsafe impl<L: Lanes> Lanes for Pair<L> {
         [L::iselect(m[0], t[0], f[0]), L::iselect(m[1], t[1], f[1])]
     }
     #[inline(always)]
-    fn isub(a: Self::I, b: Self::I) -> Self::I {
-        zip(a, b, L::isub)
-    }
-    #[inline(always)]
     fn iand(a: Self::I, b: Self::I) -> Self::I {
         zip(a, b, L::iand)
     }
