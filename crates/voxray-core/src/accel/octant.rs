@@ -82,8 +82,10 @@ pub fn octant_codes(codes: &[u8], bricks: Bricks, dims: [usize; 3], octant: usiz
                 }
             }
             // The row's codes, four at a time from its bricks: live cells start at 0.
-            for bx in 0..wx / 4 {
-                row[bx * 4..][..4].copy_from_slice(&codes[bricks.index(bx * 4, y, z)..][..4]);
+            // A row's four cells in a brick are consecutive, and its bricks one cache line apart.
+            let at = bricks.index(0, y, z);
+            for (cells, brick) in row.chunks_exact_mut(4).zip(codes[at..].chunks(64)) {
+                cells.copy_from_slice(&brick[..4]);
             }
             for (g, &code) in g.iter_mut().zip(&row) {
                 *g = if empty_at_distance(code) { g.saturating_add(1) } else { 0 };
@@ -117,8 +119,8 @@ pub fn octant_codes(codes: &[u8], bricks: Bricks, dims: [usize; 3], octant: usiz
             for (r, &d) in row.iter_mut().zip(dst.iter()) {
                 *r = if empty_at_distance(*r) { d } else { *r };
             }
-            for bx in 0..wx / 4 {
-                out[bricks.index(bx * 4, y, z)..][..4].copy_from_slice(&row[bx * 4..][..4]);
+            for (cells, brick) in row.chunks_exact(4).zip(out[at..].chunks_mut(64)) {
+                brick[..4].copy_from_slice(cells);
             }
         }
         std::mem::swap(&mut ahead, &mut slab);
