@@ -9,11 +9,11 @@
 //! the largest such anchored cube of empty cells:
 //! `c(i) = 0` where cell `i` is live, else `1 + min c(i + e)` over the 7 neighbours `i + e`,
 //! `e ∈ {0, s}³ \ {0}` (a cube of side `n` at `i` is cell `i` and the cubes of side `n − 1` at
-//! those neighbours), with cells outside the volume empty. The walk's leap stays what it is for a
-//! code `c`: samples whose chessboard length from the sample is at most `c − 1` (less a margin),
-//! which moves each coordinate by less than `c − 1` along its sign, so each such sample's cell lies
-//! in the cube. An isotropic distance `d` empties the cube too (every cell within `d − 1` of the
-//! cell is empty), so `c ≥ d`: the octant's code leaps at least as far.
+//! those neighbours), with cells outside the volume empty. The walk leaps by a code `c` as by a
+//! distance (`Walker::leap` in [`super::intervals`]): the samples that move each coordinate, along its
+//! sign, by less than `c` less the sample's fraction within its cell, whose cells all lie in the
+//! cube. An isotropic distance `d` empties the cube too (every cell within `d − 1` of the cell is
+//! empty), so `c ≥ d`: the octant's code leaps at least as far.
 //!
 //! Invariant: an octant's array holds the coding's code at every live cell (so the planning reads
 //! the same codes from it) and `min(c, 127)` at every empty one; only rays with the octant's signs
@@ -81,8 +81,8 @@ pub fn octant_codes(codes: &[u8], bricks: Bricks, dims: [usize; 3], octant: usiz
                     *g = a.min(b);
                 }
             }
-            // The row's codes, four at a time from its bricks: live cells start at 0.
-            // A row's four cells in a brick are consecutive, and its bricks one cache line apart.
+            // The row's codes (its four cells in a brick are consecutive, its bricks one cache line
+            // apart); live cells start at 0.
             let at = bricks.index(0, y, z);
             for (cells, brick) in row.chunks_exact_mut(4).zip(codes[at..].chunks(64)) {
                 cells.copy_from_slice(&brick[..4]);
@@ -162,10 +162,6 @@ mod tests {
             .collect()
     }
 
-    fn unbricked(b: &[u8], bricks: Bricks, dims: [usize; 3]) -> Vec<u8> {
-        bricks.unbrick(b, dims)
-    }
-
     fn coding_of(dims: [usize; 3], live: &[[usize; 3]]) -> crate::accel::Coding {
         let mut op = vec![0u16; dims.iter().product()];
         for &[x, y, z] in live {
@@ -186,15 +182,15 @@ mod tests {
         let coding = coding_of(dims, &[[0, 1, 0], [299, 1, 1], [150, 0, 0]]);
         let (bricked, bricks) = coding.bricked();
         for octant in 0..8 {
-            let got = unbricked(&octant_codes(bricked, bricks, dims, octant), bricks, dims);
+            let got = bricks.unbrick(&octant_codes(bricked, bricks, dims, octant), dims);
             assert_eq!(got, brute(&coding.linear_codes(), dims, octant), "octant {octant}");
         }
         // Cell (160, 2, 1): along −x, −y, −z the cell (150, 0, 0) that the voxel there makes live
         // is 10 ahead; along +x, +y, +z no live cell lies ahead (the cap); from cell (200, 1, 1)
         // the cell (298, 1, 1) is 98 ahead.
-        let codes = unbricked(&octant_codes(bricked, bricks, dims, 0b111), bricks, dims);
+        let codes = bricks.unbrick(&octant_codes(bricked, bricks, dims, 0b111), dims);
         assert_eq!(codes[(dims[1] + 2) * dims[0] + 160], 10, "−x from 160 meets the cell at 150");
-        let codes = unbricked(&octant_codes(bricked, bricks, dims, 0b000), bricks, dims);
+        let codes = bricks.unbrick(&octant_codes(bricked, bricks, dims, 0b000), dims);
         assert_eq!(codes[(dims[1] + 2) * dims[0] + 160], 127);
         assert_eq!(codes[(dims[1] + 1) * dims[0] + 200], 98);
     }
@@ -222,7 +218,7 @@ mod tests {
             let (bricked, bricks) = coding.bricked();
             let got = octant_codes(bricked, bricks, dims, octant);
             prop_assert_eq!(got.len(), bricked.len());
-            let got = unbricked(&got, bricks, dims);
+            let got = bricks.unbrick(&got, dims);
             prop_assert_eq!(&got, &brute(&codes, dims, octant));
             for (&g, &c) in got.iter().zip(&codes) {
                 if empty_at_distance(c) {

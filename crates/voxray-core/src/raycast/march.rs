@@ -757,7 +757,7 @@ impl<'a> Kernel<'a> {
     /// The leap codes of the octant every ray of `rays` lies in (their index-space directions'
     /// signs agree), for the accelerated methods; `None` where they do not agree or no walk reads
     /// codes (the coding's own codes then serve).
-    pub(crate) fn group_octant(&self, rays: &[Ray]) -> Option<&'a [u8]> {
+    pub(crate) fn octant_codes(&self, rays: &[Ray]) -> Option<&'a [u8]> {
         let coding = self.coding.filter(|_| self.octant_leaps)?;
         let mut octants = rays.iter().map(|r| self.octant(r));
         let first = octants.next()?;
@@ -783,14 +783,14 @@ impl<'a> Kernel<'a> {
 
     /// Starts a ray: `None` if it misses the volume.
     #[inline(always)]
-    fn begin(&self, ray: &Ray, stats: &mut Stats, octant: Option<&'a [u8]>) -> Option<RayWalk<'a>> {
+    fn begin(&self, ray: &Ray, stats: &mut Stats, leap_codes: Option<&'a [u8]>) -> Option<RayWalk<'a>> {
         stats.rays += 1;
         let (k0, k1, line) = self.locate(ray)?;
         stats.rays_hit += 1;
         let walker = match (self.method, self.codes) {
             (Method::Reference, _) | (_, None) => None,
             (_, Some((codes, bricks))) => Some(Walker::new(
-                octant.unwrap_or(codes),
+                leap_codes.unwrap_or(codes),
                 bricks,
                 self.dims,
                 line.d * line.step,
@@ -1018,8 +1018,8 @@ impl<'a> Kernel<'a> {
 
     /// Casts one ray one sample at a time: the scalar path, without batches (the same samples,
     /// composited in the same order, as [`Kernel::cast_group`]).
-    pub(crate) fn cast_one(&self, ray: &Ray, stats: &mut Stats, octant: Option<&'a [u8]>) -> [f32; 4] {
-        let Some(w) = self.begin(ray, stats, octant) else { return self.miss() };
+    pub(crate) fn cast_one(&self, ray: &Ray, stats: &mut Stats, leap_codes: Option<&'a [u8]>) -> [f32; 4] {
+        let Some(w) = self.begin(ray, stats, leap_codes) else { return self.miss() };
         let mut acc = Accumulator::EMPTY;
         // The far end of the last coherent segment, reused as the next one's start (`sampleBuffered`).
         let mut buffered: Option<(i64, Sample)> = None;
@@ -1095,10 +1095,11 @@ impl<'a> Kernel<'a> {
         // The rays whose empty intervals SIMD lanes take (their lanes of `leap` are set here;
         // the others are never live, so what they hold does not matter).
         let mut vector = 0u64;
-        let octant = self.group_octant(rays);
-        let group_leap = self.leap.as_ref().map(|ctx| LeapContext { codes: octant.unwrap_or(ctx.codes), ..*ctx });
+        // The group's rays leap by their octant's codes where they share one.
+        let leap_codes = self.octant_codes(rays);
+        let group_leap = self.leap.as_ref().map(|ctx| LeapContext { codes: leap_codes.unwrap_or(ctx.codes), ..*ctx });
         for (g, ray) in rays.iter().enumerate() {
-            walks[g] = self.begin(ray, stats, octant);
+            walks[g] = self.begin(ray, stats, leap_codes);
             if let Some(w) = &mut walks[g] {
                 w.cap = *first;
                 scratch[g].ahead.k = Ahead::NONE.k;
@@ -1390,7 +1391,7 @@ impl<'a> Kernel<'a> {
         let (Some((k0, k1, line)), Some((codes, bricks))) = (self.locate(ray), self.codes) else {
             return Vec::new();
         };
-        let codes = self.group_octant(std::slice::from_ref(ray)).unwrap_or(codes);
+        let codes = self.octant_codes(std::slice::from_ref(ray)).unwrap_or(codes);
         let w = Walker::new(codes, bricks, self.dims, line.d * line.step, self.coherent, self.dense_run);
         let mut out = Vec::new();
         let mut k = k0;

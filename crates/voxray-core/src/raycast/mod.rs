@@ -59,14 +59,14 @@ pub struct RenderSettings {
     pub dense_run: u32,
     /// Leave out the rays that meet no cell a non-empty voxel touches (methods `old` and `new`;
     /// their pixels are the background either way): on by default, off to compare.
-    #[serde(default = "default_occupancy")]
+    #[serde(default = "on")]
     pub occupancy: bool,
     /// Leap by how far ahead of each cell space is empty, for the octant of directions a group of
     /// rays shares, rather than by the distance to material in any direction (methods `old` and
     /// `new`; the same samples, image and statistics but for fewer fetches,
     /// [`crate::accel::octant`]): on by default, off to compare. Each octant a render uses costs
     /// about a byte per voxel, made once per coding.
-    #[serde(default = "default_occupancy")]
+    #[serde(default = "on")]
     pub octant_leaps: bool,
 }
 
@@ -78,7 +78,8 @@ fn default_dense_run() -> u32 {
     DEFAULT_DENSE_RUN
 }
 
-fn default_occupancy() -> bool {
+/// The default of a switch that is on unless turned off.
+fn on() -> bool {
     true
 }
 
@@ -484,9 +485,9 @@ fn cast_band(
 ) {
     if kernel.simd() == Simd::Scalar {
         band_groups(pixels, spans, occupied, y0, |rays, at| {
-            let octant = kernel.group_octant(rays);
+            let leap_codes = kernel.octant_codes(rays);
             for (ray, &(y, x)) in rays.iter().zip(at) {
-                px[(y - y0) * width + x] = kernel.cast_one(ray, stats, octant);
+                px[(y - y0) * width + x] = kernel.cast_one(ray, stats, leap_codes);
             }
         });
         return;

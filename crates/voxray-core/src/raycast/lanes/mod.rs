@@ -700,14 +700,14 @@ pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
             let empty = L::and(L::ilt(L::isplat(0), c), L::ilt(c, L::isplat(128)));
             // `Walker::leap`: j = max(min over the axes of d·along − (f + margin)·along, 0), f the
             // position's fraction in its cell the way the ray goes; next k = k + j + 1.
+            // Written out: a closure is not inlined into the `#[target_feature]` caller.
             let dist = L::to_float(c);
-            let mut room = L::splat(0.0);
+            let mut room = [dist; 3];
             for a in 0..3 {
                 let f = L::select(down[v][a], L::sub(L::add(cell[a], L::splat(1.0)), p[a]), L::sub(p[a], cell[a]));
-                let r = L::sub(L::mul(dist, along[v][a]), L::mul(L::add(f, L::splat(LEAP_MARGIN)), along[v][a]));
-                room = if a == 0 { r } else { L::min(room, r) };
+                room[a] = L::sub(L::mul(dist, along[v][a]), L::mul(L::add(f, L::splat(LEAP_MARGIN)), along[v][a]));
             }
-            let j = L::imax(L::to_int(room), L::isplat(0));
+            let j = L::imax(L::to_int(L::min(L::min(room[0], room[1]), room[2])), L::isplat(0));
             stopped[v] = L::bits(L::and_not(live[v], empty));
             live[v] = L::and(live[v], empty);
             k[v] = L::iselect(live[v], L::iadd(k[v], L::iadd(j, one)), k[v]);
