@@ -124,7 +124,7 @@ pub fn distance_3d(field: &mut [u8], dims: [usize; 3]) {
 }
 
 /// `out[i] = min(a[i], b[i], c[i])` (vectorised).
-fn min3(out: &mut [u8], a: &[u8], b: &[u8], c: &[u8]) {
+pub(crate) fn min3(out: &mut [u8], a: &[u8], b: &[u8], c: &[u8]) {
     for (((o, &a), &b), &c) in out.iter_mut().zip(a).zip(b).zip(c) {
         *o = a.min(b).min(c);
     }

@@ -20,6 +20,7 @@
 //! may leap by it. Which cells it skips, and so every image, is the same as with the coding's own
 //! codes: a walk stops at the first sample of a live cell either way.
 
+use super::minmax::min3;
 use super::{Bricks, MAX_DISTANCE, empty_at_distance};
 
 /// The octant of a direction: bit `a` set where its component along axis `a` is negative.
@@ -67,9 +68,7 @@ pub fn octant_codes(codes: &[u8], bricks: Bricks, dims: [usize; 3], octant: usiz
                 (Some(y), true) => &ahead[y * wx..][..wx],
                 _ => &far_row[..],
             };
-            for (((c, &a), &b), &d) in c.iter_mut().zip(r1).zip(r2).zip(r3) {
-                *c = a.min(b).min(d);
-            }
+            min3(&mut c, r1, r2, r3);
             // And one step along x (past the row's end: empty).
             g[..nx].copy_from_slice(&c[..nx]);
             if negative[0] {
