@@ -314,6 +314,13 @@ pub struct RenderArgs {
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096))]
     pub dense_run: Option<u32>,
 
+    /// The shortest coherence distance, in voxels, that method `new` takes as a coherent segment:
+    /// 1 (a segment from two sub-samples on, as Fig. 4.27) or more (2 is SPEC §6's d ≥ 2).
+    /// [default: 1 where colour is per voxel, 2 where it follows the opacity: a one-voxel segment
+    /// saves one sample for a code read, which pays only where samples are costly]
+    #[arg(long, value_name = "VOXELS", value_parser = clap::value_parser!(u32).range(1..=127))]
+    pub shortest_segment: Option<u32>,
+
     /// Cast every ray that meets the volume's box, also those that meet no cell a non-empty voxel
     /// touches (by default methods `old` and `new` leave those out: their pixels are the
     /// background either way). For comparisons; the image is the same.

@@ -116,9 +116,11 @@ proptest! {
         per_voxel in any::<bool>(), point_light in any::<bool>(), perspective in any::<bool>(),
         shininess in prop_oneof![Just(20.0f64), (0u32..64).prop_map(f64::from), 1.0f64..30.0],
         az in 0.0f64..360.0, el in -80.0f64..80.0, dense_run in prop_oneof![Just(1u32), Just(8), 1u32..24],
+        shortest_segment in prop_oneof![Just(None), (1u32..4).prop_map(Some)],
     ) {
         let case = random_case([dims.0, dims.1, dims.2], &cells, per_voxel, point_light, shininess);
-        let base = RenderSettings { method, early_termination: ert, step, dense_run, ..RenderSettings::default() };
+        let base =
+            RenderSettings { method, early_termination: ert, step, dense_run, shortest_segment, ..RenderSettings::default() };
         case.check(base, az, el, perspective)?;
     }
 }
@@ -220,8 +222,8 @@ fn rays_that_terminate_at_once_share_evaluations() {
 }
 
 /// A case whose opacity at voxel `(x, y, z)` is `f(x, y, z)` (0 ..= 1), coloured by opacity, coded by
-/// the Taylor encoder at the BENCH.md bound.
-fn field_case(dims: [usize; 3], point_light: bool, f: impl Fn(f64, f64, f64) -> f64) -> Case {
+/// the Taylor encoder at the EDC bound `bound` (BENCH.md's is 0.015).
+fn field_case(dims: [usize; 3], point_light: bool, bound: f64, f: impl Fn(f64, f64, f64) -> f64) -> Case {
     let mut op = Vec::with_capacity(dims.iter().product());
     for z in 0..dims[2] {
         for y in 0..dims[1] {
@@ -235,37 +237,47 @@ fn field_case(dims: [usize; 3], point_light: bool, f: impl Fn(f64, f64, f64) -> 
         op,
         VoxelColor::ByOpacity { semi: [0.85, 0.55, 0.35], opaque: [1.0, 0.97, 0.9] },
     );
-    let coding = Coding::build(&opacity, Encoder::Taylor, 0.015);
+    let coding = Coding::build(&opacity, Encoder::Taylor, bound);
     Case { opacity, coding, point_light, shininess: 20.0 }
 }
 
 /// Short coherent segments, whose sub-samples the lanes prepare (opacity, correction and shaded
 /// colour of each, between neighbouring lanes), composite as the scalar path's segment loop does:
 /// a smooth semi-transparent blob, method `new` at the half-voxel step, colour by opacity, with and
-/// without early termination; and segments are really taken.
+/// without early termination, segments from one voxel (two sub-samples) at the BENCH.md bound and
+/// from two voxels (four sub-samples) at a looser one; and segments are really taken.
 #[test]
 fn prepared_segments_give_the_scalar_bytes() {
-    let case = field_case([26, 22, 24], false, |x, y, z| {
-        let r = ((x - 12.5).powi(2) + (y - 10.0).powi(2) + (z - 11.0).powi(2)).sqrt();
-        (1.0 - r / 10.0).max(0.0) * 0.35
-    });
-    let mut segments = 0;
-    for (ert, az, el, perspective) in [(1.0, 30.0, 20.0, true), (0.95, 200.0, -35.0, false), (0.5, 95.0, 60.0, true)] {
-        let base = RenderSettings { method: Method::New, early_termination: ert, ..RenderSettings::default() };
-        case.check(base, az, el, perspective).unwrap();
-        segments += case.render(base, az, el, perspective, (23, 19)).stats.segments;
+    for (shortest, bound) in [(1, 0.015), (2, 0.1)] {
+        let case = field_case([26, 22, 24], false, bound, |x, y, z| {
+            let r = ((x - 12.5).powi(2) + (y - 10.0).powi(2) + (z - 11.0).powi(2)).sqrt();
+            (1.0 - r / 10.0).max(0.0) * 0.35
+        });
+        let mut segments = 0;
+        for (ert, az, el, perspective) in
+            [(1.0, 30.0, 20.0, true), (0.95, 200.0, -35.0, false), (0.5, 95.0, 60.0, true)]
+        {
+            let base = RenderSettings {
+                method: Method::New,
+                early_termination: ert,
+                shortest_segment: Some(shortest),
+                ..RenderSettings::default()
+            };
+            case.check(base, az, el, perspective).unwrap();
+            segments += case.render(base, az, el, perspective, (23, 19)).stats.segments;
+        }
+        assert!(segments > 300, "only {segments} coherent segments from {shortest} voxels were taken");
     }
-    assert!(segments > 500, "only {segments} coherent segments were taken");
 }
 
 /// Rays in material under method `new` plan segment after segment from the codes of the samples
 /// ahead, read at once, instead of returning to the walker's lanes for each one: where coherence
 /// changes from voxel to voxel (a smooth blob with ripples of a few voxels and empty holes, so that
 /// segments, ordinary steps and leaps alternate along each ray), the bytes are the scalar path's,
-/// and segments are taken.
+/// and segments are taken (from one voxel on, where this field has most of them).
 #[test]
 fn codes_read_ahead_give_the_scalar_bytes() {
-    let case = field_case([30, 26, 28], true, |x, y, z| {
+    let case = field_case([30, 26, 28], true, 0.015, |x, y, z| {
         let r = ((x - 14.5).powi(2) + (y - 12.0).powi(2) + (z - 13.0).powi(2)).sqrt();
         let ripple = 0.5 + 0.5 * (x * 1.3).sin() * (y * 0.9).cos() * (z * 1.7).sin();
         let hole = (x as usize / 3 + y as usize / 5 + z as usize / 4).is_multiple_of(7);
@@ -273,7 +285,12 @@ fn codes_read_ahead_give_the_scalar_bytes() {
     });
     let mut segments = 0;
     for (az, el, perspective) in [(30.0, 20.0, true), (200.0, -35.0, false), (95.0, 60.0, true), (0.0, 0.0, false)] {
-        let base = RenderSettings { method: Method::New, early_termination: 1.0, ..RenderSettings::default() };
+        let base = RenderSettings {
+            method: Method::New,
+            early_termination: 1.0,
+            shortest_segment: Some(1),
+            ..RenderSettings::default()
+        };
         case.check(base, az, el, perspective).unwrap();
         segments += case.render(base, az, el, perspective, (23, 19)).stats.segments;
     }

@@ -105,14 +105,18 @@ pub struct Walker<'a> {
     /// not move along it), and the axes along which it goes down: for leaps through empty cells.
     along: [f32; 3],
     down: [bool; 3],
-    coherent: bool,
+    /// The shortest coherence distance, in voxels, taken as a `Coherent` interval; `None`: none
+    /// is (method `old`).
+    segments_from: Option<i64>,
     /// Samples an ordinary step takes at least (the dissertation's walk: 1).
     run: i64,
 }
 
 impl<'a> Walker<'a> {
-    /// A walker for a ray whose index-space displacement per sample is `step_in_index`. `coherent`
-    /// turns on `Coherent` intervals (method `new`); `run` (at least 1) is the fewest ordinary
+    /// A walker for a ray whose index-space displacement per sample is `step_in_index`.
+    /// `segments_from` turns on `Coherent` intervals (method `new`) from that coherence distance
+    /// in voxels on ([`crate::raycast::RenderSettings::shortest_segment`]; at least 1, and a
+    /// segment holds at least two sub-samples); `run` (at least 1) is the fewest ordinary
     /// samples a fetch that gives an ordinary step takes ([`crate::raycast::RenderSettings::dense_run`]).
     /// `codes` is the coding array in `bricks` layout ([`super::Coding::bricked`]).
     pub fn new(
@@ -120,7 +124,7 @@ impl<'a> Walker<'a> {
         bricks: Bricks,
         dims: [usize; 3],
         step_in_index: Vec3,
-        coherent: bool,
+        segments_from: Option<u32>,
         run: u32,
     ) -> Walker<'a> {
         Walker {
@@ -131,7 +135,7 @@ impl<'a> Walker<'a> {
             margin: fixed(ROUNDING_MARGIN / step_in_index.abs().max_element() as f64) + 1,
             along: step_in_index.abs().to_array().map(|s| if s > 0.0 { (1.0 / s).min(STILL) } else { STILL }),
             down: step_in_index.to_array().map(|s| s < 0.0),
-            coherent,
+            segments_from: segments_from.map(|d| d.max(1) as i64),
             run: run.max(1) as i64,
         }
     }
@@ -183,18 +187,19 @@ impl<'a> Walker<'a> {
                 return Interval::Empty { end: k + self.leap(code, p()) + 1 };
             }
         } else if d >= 1 {
-            if !self.coherent {
+            let Some(shortest) = self.segments_from else {
                 // A dense run: samples k + j with j·step ≤ d − 1 − margin have base voxels within
                 // d − 1 of this one, all non-empty (d never exceeds the distance to the nearest
                 // empty voxel), so the one-at-a-time walk would take each of them densely too;
                 // and at least the minimum run.
                 let j = (((d - 1) * self.per_voxel - self.margin) >> FIXED).max(self.run - 1);
                 return dense(k, j, last);
-            }
+            };
             let n = ((d * self.per_voxel) >> FIXED).min(last - k);
-            // Fig. 4.27 counts coherence in samples and takes a segment from 2 on: here, a segment
-            // whenever the coherent length holds at least two sub-samples.
-            if n >= 2 {
+            // Fig. 4.27 counts coherence in samples and takes a segment from 2 on, SPEC §6 from a
+            // coherence distance of 2 voxels: here from `shortest` voxels, and only where the
+            // coherent length holds at least two sub-samples.
+            if d >= shortest && n >= 2 {
                 return Interval::Coherent { end: k + n };
             }
         }

@@ -432,8 +432,9 @@ pub struct Kernel<'a> {
     octant_leaps: bool,
     dims: [usize; 3],
     method: Method,
-    /// Whether walkers cut coherent segments: method `new` on a coding with coherence distances.
-    coherent: bool,
+    /// Whether walkers cut coherent segments, and from which coherence distance in voxels: method
+    /// `new` on a coding with coherence distances ([`RenderSettings::shortest_segment`]).
+    segments_from: Option<u32>,
     /// The walkers' minimum ordinary run.
     dense_run: u32,
     segments: SegmentMode,
@@ -497,6 +498,8 @@ impl<'a> Kernel<'a> {
             _ => None,
         };
         let correction = OpacityCorrection::new(s.step, s.reference_step);
+        let by_opacity = matches!(scene.opacity.color(), crate::transfer::VoxelColor::ByOpacity { .. });
+        let coherent = s.method == Method::New && scene.coding.is_some_and(|c| c.encoder() != Encoder::None);
         Kernel {
             sampler: Sampler::new(scene.opacity, s.interpolation),
             shader: &scene.shader,
@@ -505,10 +508,10 @@ impl<'a> Kernel<'a> {
             octant_leaps: s.octant_leaps && matches!(s.method, Method::Old | Method::New),
             dims: d,
             method: s.method,
-            coherent: s.method == Method::New && scene.coding.is_some_and(|c| c.encoder() != Encoder::None),
+            segments_from: coherent.then(|| s.shortest_segment.unwrap_or(if by_opacity { 2 } else { 1 })),
             dense_run: s.dense_run,
             segments: s.segments,
-            by_opacity: matches!(scene.opacity.color(), crate::transfer::VoxelColor::ByOpacity { .. }),
+            by_opacity,
             index_from_scene: scene.index_from_scene,
             gradient_to_scene: scene.gradient_to_scene,
             extent: [(d[0] - 1) as f64, (d[1] - 1) as f64, (d[2] - 1) as f64],
@@ -794,7 +797,7 @@ impl<'a> Kernel<'a> {
                 bricks,
                 self.dims,
                 line.d * line.step,
-                self.coherent,
+                self.segments_from,
                 self.dense_run,
             )),
         };
@@ -1392,7 +1395,7 @@ impl<'a> Kernel<'a> {
             return Vec::new();
         };
         let codes = self.octant_codes(std::slice::from_ref(ray)).unwrap_or(codes);
-        let w = Walker::new(codes, bricks, self.dims, line.d * line.step, self.coherent, self.dense_run);
+        let w = Walker::new(codes, bricks, self.dims, line.d * line.step, self.segments_from, self.dense_run);
         let mut out = Vec::new();
         let mut k = k0;
         while k <= k1 {
@@ -1409,6 +1412,11 @@ impl<'a> Kernel<'a> {
     /// Opacity of sample `k` of a ray (for testing the interval contract).
     pub fn sample_opacity(&self, ray: &Ray, k: i64) -> f32 {
         self.sampler.opacity(self.line(ray).2.at(k).0)
+    }
+
+    /// Index-space position of sample `k` of a ray (for testing the interval contract).
+    pub fn sample_position(&self, ray: &Ray, k: i64) -> Vec3 {
+        self.line(ray).2.at(k).0
     }
 
     /// The ray's first and last sample index inside the volume.
