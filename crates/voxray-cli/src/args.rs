@@ -314,10 +314,9 @@ pub struct RenderArgs {
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096))]
     pub dense_run: Option<u32>,
 
-    /// The shortest coherence distance, in voxels, that method `new` takes as a coherent segment:
-    /// 1 (a segment from two sub-samples on, as Fig. 4.27) or more (2 is SPEC §6's d ≥ 2).
-    /// [default: 1 where colour is per voxel, 2 where it follows the opacity: a one-voxel segment
-    /// saves one sample for a code read, which pays only where samples are costly]
+    /// The shortest coherence distance, in voxels, that method `new` takes as a coherent segment
+    /// (SPEC §6's d ≥ 2 by default; 1 takes a segment from two sub-samples on, as Fig. 4.27: fewer
+    /// samples, but each one-voxel segment costs more than the sample it saves). [default: 2]
     #[arg(long, value_name = "VOXELS", value_parser = clap::value_parser!(u32).range(1..=127))]
     pub shortest_segment: Option<u32>,
 

@@ -274,7 +274,7 @@ impl Job {
                     .with_context(|| format!("unknown --simd '{s}'; must be one of: auto, scalar, avx2, avx512"))?,
             },
             dense_run: args.dense_run.unwrap_or(defaults.dense_run),
-            shortest_segment: args.shortest_segment,
+            shortest_segment: args.shortest_segment.unwrap_or(defaults.shortest_segment),
             occupancy: !args.no_occupancy,
             octant_leaps: !args.no_octant_leaps,
         };

@@ -123,7 +123,7 @@ proptest! {
         az in 0.0f64..360.0, el in -80.0f64..80.0,
         method in prop_oneof![Just(Method::Old), Just(Method::New)],
         dense_run in prop_oneof![Just(1u32), Just(8), 1u32..20],
-        shortest_segment in prop_oneof![Just(None), (1u32..4).prop_map(Some)],
+        shortest_segment in 1u32..4,
     ) {
         let o = random_volume([dims.0, dims.1, dims.2], &cells);
         let coding = Coding::build(&o, Encoder::Taylor, 0.015);
@@ -478,48 +478,43 @@ fn coherent_rendering_error_vanishes_with_the_bound_and_grows_with_it() {
 
 /// Method `new` takes segments from the coherence distance `shortest_segment` asks for: fewer the
 /// longer it is, none shorter (every coherent interval not trimmed at the volume's exit spans
-/// that many voxels less one step at most), and by default from 2 voxels where colour follows the opacity and from
-/// 1 where it is per voxel (the same image bytes and statistics as naming that value).
+/// that many voxels less one step at most), with colour by opacity and per voxel alike.
 #[test]
 fn segments_start_at_the_shortest_coherence_asked_for() {
-    let o = smooth_volume(28);
-    let coding = Coding::build(&o, Encoder::Taylor, 0.05);
-    let frame = |o: &OpacityVolume, coding: &Coding, shortest| {
-        let s = scene(o, coding, RenderSettings { shortest_segment: shortest, ..settings(Method::New, 1.0) });
-        render(&s, &camera(&s, 30.0, 20.0, true), 40, 40)
-    };
-    let by_length: Vec<_> = [1, 2, 3].map(|d| frame(&o, &coding, Some(d))).into();
-    assert!(by_length[2].stats.segments > 0, "no segment of 3 voxels on the smooth volume");
-    assert!(by_length.windows(2).all(|w| w[0].stats.segments > w[1].stats.segments));
-    for d in [1u32, 2, 3] {
-        let s = scene(&o, &coding, RenderSettings { shortest_segment: Some(d), ..settings(Method::New, 1.0) });
-        let kernel = Kernel::new(&s);
-        let cam = camera(&s, 30.0, 20.0, true);
-        for (px, py) in (0..12).flat_map(|y| (0..12).map(move |x| (x, y))) {
-            let ray: Ray = cam.ray(px, py, 12, 12);
-            let Some((_, k1)) = kernel.range(&ray) else { continue };
-            // Index-space length of one step along the axis the ray moves most along.
-            let (a, b) = (kernel.sample_position(&ray, 0), kernel.sample_position(&ray, 1));
-            let per_step = (b - a).abs().max_element() as f64;
-            for (k, iv) in kernel.intervals(&ray) {
-                if let Interval::Coherent { end } = iv
-                    && end < k1
-                {
-                    // A segment takes as many whole steps as its coherence distance holds.
-                    let voxels = (end - k) as f64 * per_step;
-                    assert!(voxels + per_step > d as f64, "a segment of {voxels} voxels where {d} were asked for");
+    let by_opacity = smooth_volume(28);
+    let n = by_opacity.opacity().len();
+    let rgb = VoxelColor::PerVoxel((0..n).map(|i| [(i * 37 % 256) as u8, (i * 91 % 256) as u8, 90, 0]).collect());
+    let per_voxel = OpacityVolume::from_parts(by_opacity.dims(), by_opacity.opacity().to_vec(), rgb);
+    for o in [&by_opacity, &per_voxel] {
+        let coding = Coding::build(o, Encoder::Taylor, 0.05);
+        let segments = [1, 2, 3].map(|d| {
+            let s = scene(o, &coding, RenderSettings { shortest_segment: d, ..settings(Method::New, 1.0) });
+            render(&s, &camera(&s, 30.0, 20.0, true), 40, 40).stats.segments
+        });
+        assert!(segments[2] > 0, "no segment of 3 voxels on the smooth volume");
+        assert!(segments.windows(2).all(|w| w[0] > w[1]), "segments by shortest distance: {segments:?}");
+        for d in [1u32, 2, 3] {
+            let s = scene(o, &coding, RenderSettings { shortest_segment: d, ..settings(Method::New, 1.0) });
+            let kernel = Kernel::new(&s);
+            let cam = camera(&s, 30.0, 20.0, true);
+            for (px, py) in (0..12).flat_map(|y| (0..12).map(move |x| (x, y))) {
+                let ray: Ray = cam.ray(px, py, 12, 12);
+                let Some((_, k1)) = kernel.range(&ray) else { continue };
+                // Index-space length of one step along the axis the ray moves most along.
+                let (a, b) = (kernel.sample_position(&ray, 0), kernel.sample_position(&ray, 1));
+                let per_step = (b - a).abs().max_element() as f64;
+                for (k, iv) in kernel.intervals(&ray) {
+                    if let Interval::Coherent { end } = iv
+                        && end < k1
+                    {
+                        // A segment takes as many whole steps as its coherence distance holds.
+                        let voxels = (end - k) as f64 * per_step;
+                        assert!(voxels + per_step > d as f64, "a segment of {voxels} voxels where {d} were asked for");
+                    }
                 }
             }
         }
     }
-    let auto = frame(&o, &coding, None);
-    assert_eq!((auto.image, auto.stats.segments), (by_length[1].image.clone(), by_length[1].stats.segments));
-    let n = o.opacity().len();
-    let rgb = VoxelColor::PerVoxel((0..n).map(|i| [(i * 37 % 256) as u8, (i * 91 % 256) as u8, 90, 0]).collect());
-    let per_voxel = OpacityVolume::from_parts(o.dims(), o.opacity().to_vec(), rgb);
-    let coding = Coding::build(&per_voxel, Encoder::Taylor, 0.015);
-    let (auto, one) = (frame(&per_voxel, &coding, None), frame(&per_voxel, &coding, Some(1)));
-    assert_eq!((auto.image, auto.stats.segments), (one.image, one.stats.segments));
 }
 
 #[test]

@@ -116,7 +116,7 @@ proptest! {
         per_voxel in any::<bool>(), point_light in any::<bool>(), perspective in any::<bool>(),
         shininess in prop_oneof![Just(20.0f64), (0u32..64).prop_map(f64::from), 1.0f64..30.0],
         az in 0.0f64..360.0, el in -80.0f64..80.0, dense_run in prop_oneof![Just(1u32), Just(8), 1u32..24],
-        shortest_segment in prop_oneof![Just(None), (1u32..4).prop_map(Some)],
+        shortest_segment in 1u32..4,
     ) {
         let case = random_case([dims.0, dims.1, dims.2], &cells, per_voxel, point_light, shininess);
         let base =
@@ -260,7 +260,7 @@ fn prepared_segments_give_the_scalar_bytes() {
             let base = RenderSettings {
                 method: Method::New,
                 early_termination: ert,
-                shortest_segment: Some(shortest),
+                shortest_segment: shortest,
                 ..RenderSettings::default()
             };
             case.check(base, az, el, perspective).unwrap();
@@ -288,7 +288,7 @@ fn codes_read_ahead_give_the_scalar_bytes() {
         let base = RenderSettings {
             method: Method::New,
             early_termination: 1.0,
-            shortest_segment: Some(1),
+            shortest_segment: 1,
             ..RenderSettings::default()
         };
         case.check(base, az, el, perspective).unwrap();

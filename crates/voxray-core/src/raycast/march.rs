@@ -498,7 +498,6 @@ impl<'a> Kernel<'a> {
             _ => None,
         };
         let correction = OpacityCorrection::new(s.step, s.reference_step);
-        let by_opacity = matches!(scene.opacity.color(), crate::transfer::VoxelColor::ByOpacity { .. });
         let coherent = s.method == Method::New && scene.coding.is_some_and(|c| c.encoder() != Encoder::None);
         Kernel {
             sampler: Sampler::new(scene.opacity, s.interpolation),
@@ -508,10 +507,10 @@ impl<'a> Kernel<'a> {
             octant_leaps: s.octant_leaps && matches!(s.method, Method::Old | Method::New),
             dims: d,
             method: s.method,
-            segments_from: coherent.then(|| s.shortest_segment.unwrap_or(if by_opacity { 2 } else { 1 })),
+            segments_from: coherent.then_some(s.shortest_segment),
             dense_run: s.dense_run,
             segments: s.segments,
-            by_opacity,
+            by_opacity: matches!(scene.opacity.color(), crate::transfer::VoxelColor::ByOpacity { .. }),
             index_from_scene: scene.index_from_scene,
             gradient_to_scene: scene.gradient_to_scene,
             extent: [(d[0] - 1) as f64, (d[1] - 1) as f64, (d[2] - 1) as f64],
@@ -564,6 +563,11 @@ impl<'a> Kernel<'a> {
                     Some((*semi, (Vec3::from_array(*opaque) - s).to_array()))
                 }
                 VoxelColor::PerVoxel(_) => None,
+            },
+            rgb: match scene.opacity.color() {
+                // Byte offsets of 4 a voxel must fit the gathers' 32 bits.
+                VoxelColor::PerVoxel(rgb) if rgb.len() < i32::MAX as usize / 4 => Some(rgb.as_flattened()),
+                _ => None,
             },
         })
     }
@@ -703,7 +707,8 @@ impl<'a> Kernel<'a> {
     }
 
     /// Fills `out` with the samples at `batch`'s positions, each seen along its line: in SIMD lanes
-    /// where the kernel has them (per-voxel colours scalar), with their compositing weights and the
+    /// where the kernel has them (per-voxel colours too, unless the volume is too large for their
+    /// byte offsets), with their compositing weights and the
     /// sub-samples of the short segments the walk marked where the kernel prepares them; all scalar
     /// otherwise.
     fn evaluate(&self, batch: &Batch, out: &mut Evaluated) {
@@ -711,7 +716,7 @@ impl<'a> Kernel<'a> {
         if let Some(ctx) = &self.lanes
             && lanes::evaluate(self.simd, ctx, batch, out)
         {
-            if ctx.tint.is_none() {
+            if ctx.tint.is_none() && ctx.rgb.is_none() {
                 for i in 0..batch.n {
                     if out.alpha[i] > 0.0 {
                         let c = self.sampler.color(at(i).0, out.alpha[i]);

@@ -68,14 +68,13 @@ pub struct RenderSettings {
     /// about a byte per voxel, made once per coding.
     #[serde(default = "on")]
     pub octant_leaps: bool,
-    /// The shortest coherence distance, in voxels, that method `new` takes as a segment: 1 takes
-    /// one from two sub-samples on (Fig. 4.27), 2 from SPEC §6's `d ≥ 2`. `None`, the default,
-    /// picks by the scene: 1 where colour is per voxel, 2 where it follows the opacity. A segment
-    /// of one voxel spares one sample's evaluation for a code read and a segment's planning and
-    /// compositing, which pays only where a sample costs more than that: per-voxel colour is
-    /// interpolated from eight more reads outside the lanes (bench/README.md has the figures).
-    #[serde(default)]
-    pub shortest_segment: Option<u32>,
+    /// The shortest coherence distance, in voxels, that method `new` takes as a segment (at least
+    /// 1): 2 by default, SPEC §6's `d ≥ 2`; 1 takes one from two sub-samples on (Fig. 4.27). A
+    /// segment of one voxel spares one sample's evaluation for a code read and a segment's planning
+    /// and compositing, which cost more where the SIMD lanes evaluate samples (bench/README.md has
+    /// the figures).
+    #[serde(default = "default_shortest_segment")]
+    pub shortest_segment: u32,
 }
 
 /// [`RenderSettings::dense_run`]'s default: half a batch of lanes, measured best on the BENCH.md
@@ -84,6 +83,13 @@ pub const DEFAULT_DENSE_RUN: u32 = 8;
 
 fn default_dense_run() -> u32 {
     DEFAULT_DENSE_RUN
+}
+
+/// [`RenderSettings::shortest_segment`]'s default.
+pub const DEFAULT_SHORTEST_SEGMENT: u32 = 2;
+
+fn default_shortest_segment() -> u32 {
+    DEFAULT_SHORTEST_SEGMENT
 }
 
 /// The default of a switch that is on unless turned off.
@@ -127,7 +133,7 @@ impl Default for RenderSettings {
             dense_run: DEFAULT_DENSE_RUN,
             occupancy: true,
             octant_leaps: true,
-            shortest_segment: None,
+            shortest_segment: DEFAULT_SHORTEST_SEGMENT,
         }
     }
 }

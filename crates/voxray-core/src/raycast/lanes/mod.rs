@@ -314,8 +314,12 @@ pub(crate) struct LaneContext<'a> {
     /// [`crate::shade::Shader::specular_floor`].
     pub specular_floor: f32,
     /// Colour by opacity: `semi + (opaque − semi)·α`, as (semi, opaque − semi); `None` when colour is
-    /// per voxel (the caller fills it in).
+    /// per voxel.
     pub tint: Option<([f32; 3], [f32; 3])>,
+    /// Per-voxel colours (RGBA bytes, a voxel's four at 4 × its index), which the lanes interpolate
+    /// as `Sampler::color` does where their byte offsets fit 32 bits; `None` otherwise (by opacity,
+    /// or a volume too large: the caller fills the colour in).
+    pub rgb: Option<&'a [u8]>,
 }
 
 impl LaneContext<'_> {
@@ -1221,4 +1225,59 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
         };
         L::store(L::select(lit, col, zero), &mut out.color[c], at);
     }
+    if let Some(rgb) = ctx.rgb {
+        // SAFETY: `i` holds clamped cells of the volume, whose colours `rgb` holds.
+        let col = unsafe { voxel_colour::<L>(ctx, rgb, &i, &f, base, lit) };
+        for (c, col) in col.into_iter().enumerate() {
+            L::store(L::select(lit, col, zero), &mut out.color[c], at);
+        }
+    }
+}
+
+/// `Sampler::color` with per-voxel colours, in the lanes of `m`: each channel trilinear from the
+/// cell's eight corners (a corner without a neighbour along an axis taken again, as `Sampler::cell`
+/// steps), in the scalar sampler's order, then scaled by 1/255.
+///
+/// # Safety
+/// Runs with `L`'s instruction set; `i` holds clamped cell indices of the volume (base `base`,
+/// fractions `f`), whose colours `rgb` holds at 4 bytes a voxel with byte offsets below 2³¹.
+#[inline(always)]
+unsafe fn voxel_colour<L: Lanes>(
+    ctx: &LaneContext,
+    rgb: &[u8],
+    i: &[L::I; 3],
+    f: &[L::F; 3],
+    base: L::I,
+    m: L::M,
+) -> [L::F; 3] {
+    let (zero, one) = (L::isplat(0), L::isplat(1));
+    let step = [1, ctx.stride_y, ctx.stride_z];
+    let mut d = [zero; 3];
+    for a in 0..3 {
+        d[a] = L::iselect(L::ilt(L::iadd(i[a], one), L::isplat(ctx.dims[a])), L::isplat(step[a]), zero);
+    }
+    let [dx, dy, dz] = d;
+    let rows = [base, L::iadd(base, dy), L::iadd(base, dz), L::iadd(L::iadd(base, dz), dy)];
+    let mut words = [zero; 8];
+    for (r, row) in rows.into_iter().enumerate() {
+        // SAFETY: the caller's contract; every corner is a voxel of the volume.
+        unsafe {
+            words[2 * r] = L::gather_bytes(rgb, L::shl(row, 2), m);
+            words[2 * r + 1] = L::gather_bytes(rgb, L::shl(L::iadd(row, dx), 2), m);
+        }
+    }
+    let mut out = [L::splat(0.0); 3];
+    for (c, out) in out.iter_mut().enumerate() {
+        let mut v = [L::splat(0.0); 8];
+        for (v, &w) in v.iter_mut().zip(&words) {
+            *v = L::to_float(L::iand(L::sar(w, 8 * c as u32), L::isplat(0xff)));
+        }
+        let x00 = lerp::<L>(v[0], v[1], f[0]);
+        let x10 = lerp::<L>(v[2], v[3], f[0]);
+        let x01 = lerp::<L>(v[4], v[5], f[0]);
+        let x11 = lerp::<L>(v[6], v[7], f[0]);
+        let y = lerp::<L>(lerp::<L>(x00, x10, f[1]), lerp::<L>(x01, x11, f[1]), f[2]);
+        *out = L::mul(y, L::splat(1.0 / 255.0));
+    }
+    out
 }
