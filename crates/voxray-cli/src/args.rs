@@ -314,10 +314,11 @@ pub struct RenderArgs {
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096))]
     pub dense_run: Option<u32>,
 
-    /// The shortest coherence distance, in voxels, that method `new` takes as a coherent segment
-    /// (SPEC §6's d ≥ 2 by default; 1 takes a segment from two sub-samples on, as Fig. 4.27: fewer
-    /// samples, but each one-voxel segment costs more than the sample it saves). [default: 2]
-    #[arg(long, value_name = "VOXELS", value_parser = clap::value_parser!(u32).range(1..=127))]
+    /// The fewest samples (steps) a coherent segment of method `new` spans: 4, the default, is
+    /// SPEC §6's d ≥ 2 voxels at the half-voxel step; 2 takes every segment Fig. 4.27 would (fewer
+    /// samples, but a segment costs about three samples' evaluation, so short ones lose time).
+    /// [default: 4]
+    #[arg(long, value_name = "STEPS", value_parser = clap::value_parser!(u32).range(2..=4096))]
     pub shortest_segment: Option<u32>,
 
     /// Cast every ray that meets the volume's box, also those that meet no cell a non-empty voxel

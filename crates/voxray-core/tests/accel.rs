@@ -123,7 +123,7 @@ proptest! {
         az in 0.0f64..360.0, el in -80.0f64..80.0,
         method in prop_oneof![Just(Method::Old), Just(Method::New)],
         dense_run in prop_oneof![Just(1u32), Just(8), 1u32..20],
-        shortest_segment in 1u32..4,
+        shortest_segment in 2u32..7,
     ) {
         let o = random_volume([dims.0, dims.1, dims.2], &cells);
         let coding = Coding::build(&o, Encoder::Taylor, 0.015);
@@ -476,40 +476,36 @@ fn coherent_rendering_error_vanishes_with_the_bound_and_grows_with_it() {
     }
 }
 
-/// Method `new` takes segments from the coherence distance `shortest_segment` asks for: fewer the
-/// longer it is, none shorter (every coherent interval not trimmed at the volume's exit spans
-/// that many voxels less one step at most), with colour by opacity and per voxel alike.
+/// Method `new` takes the segments `shortest_segment` asks for: fewer the more samples they must
+/// span, none shorter (every coherent interval not trimmed at the volume's exit spans at least
+/// that many samples), with colour by opacity and per voxel alike.
 #[test]
-fn segments_start_at_the_shortest_coherence_asked_for() {
+fn segments_span_the_fewest_samples_asked_for() {
     let by_opacity = smooth_volume(28);
     let n = by_opacity.opacity().len();
     let rgb = VoxelColor::PerVoxel((0..n).map(|i| [(i * 37 % 256) as u8, (i * 91 % 256) as u8, 90, 0]).collect());
     let per_voxel = OpacityVolume::from_parts(by_opacity.dims(), by_opacity.opacity().to_vec(), rgb);
     for o in [&by_opacity, &per_voxel] {
         let coding = Coding::build(o, Encoder::Taylor, 0.05);
-        let segments = [1, 2, 3].map(|d| {
-            let s = scene(o, &coding, RenderSettings { shortest_segment: d, ..settings(Method::New, 1.0) });
+        let shortest = [2, 4, 6];
+        let segments = shortest.map(|m| {
+            let s = scene(o, &coding, RenderSettings { shortest_segment: m, ..settings(Method::New, 1.0) });
             render(&s, &camera(&s, 30.0, 20.0, true), 40, 40).stats.segments
         });
-        assert!(segments[2] > 0, "no segment of 3 voxels on the smooth volume");
-        assert!(segments.windows(2).all(|w| w[0] > w[1]), "segments by shortest distance: {segments:?}");
-        for d in [1u32, 2, 3] {
-            let s = scene(o, &coding, RenderSettings { shortest_segment: d, ..settings(Method::New, 1.0) });
+        assert!(segments[2] > 0, "no segment of 6 samples on the smooth volume");
+        assert!(segments.windows(2).all(|w| w[0] > w[1]), "segments by the fewest samples: {segments:?}");
+        for m in shortest {
+            let s = scene(o, &coding, RenderSettings { shortest_segment: m, ..settings(Method::New, 1.0) });
             let kernel = Kernel::new(&s);
             let cam = camera(&s, 30.0, 20.0, true);
             for (px, py) in (0..12).flat_map(|y| (0..12).map(move |x| (x, y))) {
                 let ray: Ray = cam.ray(px, py, 12, 12);
                 let Some((_, k1)) = kernel.range(&ray) else { continue };
-                // Index-space length of one step along the axis the ray moves most along.
-                let (a, b) = (kernel.sample_position(&ray, 0), kernel.sample_position(&ray, 1));
-                let per_step = (b - a).abs().max_element() as f64;
                 for (k, iv) in kernel.intervals(&ray) {
                     if let Interval::Coherent { end } = iv
                         && end < k1
                     {
-                        // A segment takes as many whole steps as its coherence distance holds.
-                        let voxels = (end - k) as f64 * per_step;
-                        assert!(voxels + per_step > d as f64, "a segment of {voxels} voxels where {d} were asked for");
+                        assert!(end - k >= m as i64, "a segment {k}..{end} where {m} samples were asked for");
                     }
                 }
             }

@@ -116,7 +116,7 @@ proptest! {
         per_voxel in any::<bool>(), point_light in any::<bool>(), perspective in any::<bool>(),
         shininess in prop_oneof![Just(20.0f64), (0u32..64).prop_map(f64::from), 1.0f64..30.0],
         az in 0.0f64..360.0, el in -80.0f64..80.0, dense_run in prop_oneof![Just(1u32), Just(8), 1u32..24],
-        shortest_segment in 1u32..4,
+        shortest_segment in 2u32..7,
     ) {
         let case = random_case([dims.0, dims.1, dims.2], &cells, per_voxel, point_light, shininess);
         let base =
@@ -244,11 +244,11 @@ fn field_case(dims: [usize; 3], point_light: bool, bound: f64, f: impl Fn(f64, f
 /// Short coherent segments, whose sub-samples the lanes prepare (opacity, correction and shaded
 /// colour of each, between neighbouring lanes), composite as the scalar path's segment loop does:
 /// a smooth semi-transparent blob, method `new` at the half-voxel step, colour by opacity, with and
-/// without early termination, segments from one voxel (two sub-samples) at the BENCH.md bound and
-/// from two voxels (four sub-samples) at a looser one; and segments are really taken.
+/// without early termination, segments from two samples on at the BENCH.md bound and from four at a
+/// looser one; and segments are really taken.
 #[test]
 fn prepared_segments_give_the_scalar_bytes() {
-    for (shortest, bound) in [(1, 0.015), (2, 0.1)] {
+    for (shortest, bound) in [(2, 0.015), (4, 0.1)] {
         let case = field_case([26, 22, 24], false, bound, |x, y, z| {
             let r = ((x - 12.5).powi(2) + (y - 10.0).powi(2) + (z - 11.0).powi(2)).sqrt();
             (1.0 - r / 10.0).max(0.0) * 0.35
@@ -266,7 +266,7 @@ fn prepared_segments_give_the_scalar_bytes() {
             case.check(base, az, el, perspective).unwrap();
             segments += case.render(base, az, el, perspective, (23, 19)).stats.segments;
         }
-        assert!(segments > 300, "only {segments} coherent segments from {shortest} voxels were taken");
+        assert!(segments > 300, "only {segments} coherent segments of {shortest} samples or more were taken");
     }
 }
 
@@ -274,7 +274,7 @@ fn prepared_segments_give_the_scalar_bytes() {
 /// ahead, read at once, instead of returning to the walker's lanes for each one: where coherence
 /// changes from voxel to voxel (a smooth blob with ripples of a few voxels and empty holes, so that
 /// segments, ordinary steps and leaps alternate along each ray), the bytes are the scalar path's,
-/// and segments are taken (from one voxel on, where this field has most of them).
+/// and segments are taken (from two samples on, where this field has most of them).
 #[test]
 fn codes_read_ahead_give_the_scalar_bytes() {
     let case = field_case([30, 26, 28], true, 0.015, |x, y, z| {
@@ -288,7 +288,7 @@ fn codes_read_ahead_give_the_scalar_bytes() {
         let base = RenderSettings {
             method: Method::New,
             early_termination: 1.0,
-            shortest_segment: 1,
+            shortest_segment: 2,
             ..RenderSettings::default()
         };
         case.check(base, az, el, perspective).unwrap();

@@ -105,8 +105,7 @@ pub struct Walker<'a> {
     /// not move along it), and the axes along which it goes down: for leaps through empty cells.
     along: [f32; 3],
     down: [bool; 3],
-    /// The shortest coherence distance, in voxels, taken as a `Coherent` interval; `None`: none
-    /// is (method `old`).
+    /// The fewest samples a `Coherent` interval spans; `None`: none is taken (method `old`).
     segments_from: Option<i64>,
     /// Samples an ordinary step takes at least (the dissertation's walk: 1).
     run: i64,
@@ -114,9 +113,9 @@ pub struct Walker<'a> {
 
 impl<'a> Walker<'a> {
     /// A walker for a ray whose index-space displacement per sample is `step_in_index`.
-    /// `segments_from` turns on `Coherent` intervals (method `new`) from that coherence distance
-    /// in voxels on ([`crate::raycast::RenderSettings::shortest_segment`]; at least 1, and a
-    /// segment holds at least two sub-samples); `run` (at least 1) is the fewest ordinary
+    /// `segments_from` turns on `Coherent` intervals (method `new`) that span at least that many
+    /// samples ([`crate::raycast::RenderSettings::shortest_segment`]; 2 at the fewest); `run` (at
+    /// least 1) is the fewest ordinary
     /// samples a fetch that gives an ordinary step takes ([`crate::raycast::RenderSettings::dense_run`]).
     /// `codes` is the coding array in `bricks` layout ([`super::Coding::bricked`]).
     pub fn new(
@@ -135,7 +134,7 @@ impl<'a> Walker<'a> {
             margin: fixed(ROUNDING_MARGIN / step_in_index.abs().max_element() as f64) + 1,
             along: step_in_index.abs().to_array().map(|s| if s > 0.0 { (1.0 / s).min(STILL) } else { STILL }),
             down: step_in_index.to_array().map(|s| s < 0.0),
-            segments_from: segments_from.map(|d| d.max(1) as i64),
+            segments_from: segments_from.map(|n| n.max(2) as i64),
             run: run.max(1) as i64,
         }
     }
@@ -197,9 +196,9 @@ impl<'a> Walker<'a> {
             };
             let n = ((d * self.per_voxel) >> FIXED).min(last - k);
             // Fig. 4.27 counts coherence in samples and takes a segment from 2 on, SPEC §6 from a
-            // coherence distance of 2 voxels: here from `shortest` voxels, and only where the
-            // coherent length holds at least two sub-samples.
-            if d >= shortest && n >= 2 {
+            // coherence distance of 2 voxels: here from `shortest` samples (4 by default, which at
+            // the half-voxel step is SPEC §6's rule).
+            if n >= shortest {
                 return Interval::Coherent { end: k + n };
             }
         }

@@ -432,8 +432,8 @@ pub struct Kernel<'a> {
     octant_leaps: bool,
     dims: [usize; 3],
     method: Method,
-    /// Whether walkers cut coherent segments, and from which coherence distance in voxels: method
-    /// `new` on a coding with coherence distances ([`RenderSettings::shortest_segment`]).
+    /// Whether walkers cut coherent segments, and the fewest samples one spans: method `new` on a
+    /// coding with coherence distances ([`RenderSettings::shortest_segment`]).
     segments_from: Option<u32>,
     /// The walkers' minimum ordinary run.
     dense_run: u32,
@@ -1417,11 +1417,6 @@ impl<'a> Kernel<'a> {
     /// Opacity of sample `k` of a ray (for testing the interval contract).
     pub fn sample_opacity(&self, ray: &Ray, k: i64) -> f32 {
         self.sampler.opacity(self.line(ray).2.at(k).0)
-    }
-
-    /// Index-space position of sample `k` of a ray (for testing the interval contract).
-    pub fn sample_position(&self, ray: &Ray, k: i64) -> Vec3 {
-        self.line(ray).2.at(k).0
     }
 
     /// The ray's first and last sample index inside the volume.

@@ -68,11 +68,11 @@ pub struct RenderSettings {
     /// about a byte per voxel, made once per coding.
     #[serde(default = "on")]
     pub octant_leaps: bool,
-    /// The shortest coherence distance, in voxels, that method `new` takes as a segment (at least
-    /// 1): 2 by default, SPEC §6's `d ≥ 2`; 1 takes one from two sub-samples on (Fig. 4.27). A
-    /// segment of one voxel spares one sample's evaluation for a code read and a segment's planning
-    /// and compositing, which cost more where the SIMD lanes evaluate samples (bench/README.md has
-    /// the figures).
+    /// The fewest samples (steps of Δs) a coherent segment of method `new` spans (at least 2,
+    /// Fig. 4.27's rule): 4 by default, which at the half-voxel step is SPEC §6's `d ≥ 2` voxels.
+    /// A segment spares the evaluation of the samples inside it for a code read and a segment's
+    /// planning and compositing, which cost about three evaluations in the SIMD lanes, so segments
+    /// of two or three samples cost more than they save (bench/README.md has the figures).
     #[serde(default = "default_shortest_segment")]
     pub shortest_segment: u32,
 }
@@ -86,7 +86,7 @@ fn default_dense_run() -> u32 {
 }
 
 /// [`RenderSettings::shortest_segment`]'s default.
-pub const DEFAULT_SHORTEST_SEGMENT: u32 = 2;
+pub const DEFAULT_SHORTEST_SEGMENT: u32 = 4;
 
 fn default_shortest_segment() -> u32 {
     DEFAULT_SHORTEST_SEGMENT
