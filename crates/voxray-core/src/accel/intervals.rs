@@ -115,8 +115,8 @@ impl<'a> Walker<'a> {
     /// A walker for a ray whose index-space displacement per sample is `step_in_index`.
     /// `segments_from` turns on `Coherent` intervals (method `new`) that span at least that many
     /// samples ([`crate::raycast::RenderSettings::shortest_segment`]; 2 at the fewest); `run` (at
-    /// least 1) is the fewest ordinary
-    /// samples a fetch that gives an ordinary step takes ([`crate::raycast::RenderSettings::dense_run`]).
+    /// least 1) is the fewest ordinary samples a fetch that gives an ordinary step takes
+    /// ([`crate::raycast::RenderSettings::dense_run`]).
     /// `codes` is the coding array in `bricks` layout ([`super::Coding::bricked`]).
     pub fn new(
         codes: &'a [u8],

@@ -317,8 +317,9 @@ pub(crate) struct LaneContext<'a> {
     /// per voxel.
     pub tint: Option<([f32; 3], [f32; 3])>,
     /// Per-voxel colours (RGBA bytes, a voxel's four at 4 × its index), which the lanes interpolate
-    /// as `Sampler::color` does where their byte offsets fit 32 bits; `None` otherwise (by opacity,
-    /// or a volume too large: the caller fills the colour in).
+    /// as `Sampler::color` does; `None` where colour follows the opacity, or where the volume is too
+    /// large for those byte offsets to fit 32 bits (the kernel then fills the colour in after the
+    /// lanes).
     pub rgb: Option<&'a [u8]>,
 }
 
@@ -1215,22 +1216,21 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
         }
     }
     let ok = L::and(shaded, lit);
+    let voxel = match ctx.rgb {
+        // SAFETY: `i` holds clamped cells of the volume, whose colours `rgb` holds.
+        Some(rgb) => Some(unsafe { voxel_colour::<L>(ctx, rgb, &i, &f, base, lit) }),
+        None => None,
+    };
     for c in 0..3 {
         let d = L::select(shaded, diffuse[c], ambient);
         L::store(L::select(lit, d, zero), &mut out.diffuse[c], at);
         L::store(L::select(ok, specular[c], zero), &mut out.specular[c], at);
-        let col = match ctx.tint {
-            Some((semi, span)) => L::add(L::splat(semi[c]), L::mul(L::splat(span[c]), alpha)),
-            None => zero,
+        let col = match (ctx.tint, &voxel) {
+            (Some((semi, span)), _) => L::add(L::splat(semi[c]), L::mul(L::splat(span[c]), alpha)),
+            (None, Some(voxel)) => voxel[c],
+            (None, None) => zero,
         };
         L::store(L::select(lit, col, zero), &mut out.color[c], at);
-    }
-    if let Some(rgb) = ctx.rgb {
-        // SAFETY: `i` holds clamped cells of the volume, whose colours `rgb` holds.
-        let col = unsafe { voxel_colour::<L>(ctx, rgb, &i, &f, base, lit) };
-        for (c, col) in col.into_iter().enumerate() {
-            L::store(L::select(lit, col, zero), &mut out.color[c], at);
-        }
     }
 }
 
