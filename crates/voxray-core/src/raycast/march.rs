@@ -426,10 +426,9 @@ pub struct Kernel<'a> {
     sampler: Sampler<'a>,
     shader: &'a Shader,
     codes: Option<(&'a [u8], Bricks)>,
-    /// The coding, for the octants' leap codes ([`crate::accel::octant`]).
-    coding: Option<&'a crate::accel::Coding>,
-    /// Whether groups of rays leap by their octant's codes ([`RenderSettings::octant_leaps`]).
-    octant_leaps: bool,
+    /// The coding whose octants' leap codes groups of rays leap by ([`crate::accel::octant`]),
+    /// where the method walks and [`RenderSettings::octant_leaps`] has it do so.
+    octants: Option<&'a crate::accel::Coding>,
     dims: [usize; 3],
     method: Method,
     /// Whether walkers cut coherent segments, and the fewest samples one spans: method `new` on a
@@ -503,8 +502,7 @@ impl<'a> Kernel<'a> {
             sampler: Sampler::new(scene.opacity, s.interpolation),
             shader: &scene.shader,
             codes,
-            coding: scene.coding,
-            octant_leaps: s.octant_leaps && matches!(s.method, Method::Old | Method::New),
+            octants: scene.coding.filter(|_| s.octant_leaps && matches!(s.method, Method::Old | Method::New)),
             dims: d,
             method: s.method,
             segments_from: coherent.then_some(s.shortest_segment),
@@ -766,7 +764,7 @@ impl<'a> Kernel<'a> {
     /// signs agree), for the accelerated methods; `None` where they do not agree or no walk reads
     /// codes (the coding's own codes then serve).
     pub(crate) fn octant_codes(&self, rays: &[Ray]) -> Option<&'a [u8]> {
-        let coding = self.coding.filter(|_| self.octant_leaps)?;
+        let coding = self.octants?;
         let mut octants = rays.iter().map(|r| self.octant(r));
         let first = octants.next()?;
         octants.all(|o| o == first).then(|| coding.octant_bricked(first))
@@ -779,7 +777,7 @@ impl<'a> Kernel<'a> {
 
     /// Makes the leap codes of the octants of `rays` (side by side) where the walk uses them.
     pub(crate) fn prepare_octants(&self, rays: &[Ray]) {
-        if let Some(coding) = self.coding.filter(|_| self.octant_leaps) {
+        if let Some(coding) = self.octants {
             let mut octants: Vec<usize> = rays.iter().map(|r| self.octant(r)).collect();
             octants.sort_unstable();
             octants.dedup();

@@ -856,7 +856,11 @@ struct Trilinear<L: Lanes> {
     i: [L::I; 3],
     f: [L::F; 3],
     base: L::I,
-    /// The x pairs of the rows `(dy, dz)` = (0, 0), (1, 0), (0, 1), (1, 1).
+    /// The first voxels of the cell's rows `(dy, dz)` = (0, 0), (1, 0), (0, 1), (1, 1), and the
+    /// step to each one's second voxel (0 on the far x face): `Sampler::cell`'s steps.
+    rows: [L::I; 4],
+    dx: L::I,
+    /// The x pairs of those rows.
     corners: [(L::F, L::F); 4],
     raw: L::F,
 }
@@ -888,13 +892,14 @@ unsafe fn trilinear<L: Lanes>(ctx: &LaneContext, q: [L::F; 3], active: L::M) -> 
     // Corners: a lane without an x neighbour sits on the far x face, so its row index is at least 1
     // (dims ≥ 4) and the pair ending there exists.
     let v = ctx.opacity;
+    let rows = [base, L::iadd(base, dy), L::iadd(base, dz), L::iadd(L::iadd(base, dz), dy)];
     // SAFETY: the rows are clamped cell corners; see above.
     let corners = unsafe {
         [
-            L::gather_corner(v, base, has_next[0], active),
-            L::gather_corner(v, L::iadd(base, dy), has_next[0], active),
-            L::gather_corner(v, L::iadd(base, dz), has_next[0], active),
-            L::gather_corner(v, L::iadd(L::iadd(base, dz), dy), has_next[0], active),
+            L::gather_corner(v, rows[0], has_next[0], active),
+            L::gather_corner(v, rows[1], has_next[0], active),
+            L::gather_corner(v, rows[2], has_next[0], active),
+            L::gather_corner(v, rows[3], has_next[0], active),
         ]
     };
     let [c00, c10, c01, c11] = corners;
@@ -904,7 +909,8 @@ unsafe fn trilinear<L: Lanes>(ctx: &LaneContext, q: [L::F; 3], active: L::M) -> 
     let x11 = lerp::<L>(c11.0, c11.1, f[0]);
     let y0 = lerp::<L>(x00, x10, f[1]);
     let y1 = lerp::<L>(x01, x11, f[1]);
-    Trilinear { i, f, base, corners, raw: lerp::<L>(y0, y1, f[2]) }
+    let dx = L::iselect(has_next[0], L::isplat(1), zi);
+    Trilinear { i, f, base, rows, dx, corners, raw: lerp::<L>(y0, y1, f[2]) }
 }
 
 #[inline(always)]
@@ -1014,7 +1020,7 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     let position = batch_positions::<L>(batch, at, false);
     // SAFETY: the caller's contract.
     let cell = unsafe { trilinear::<L>(ctx, position, active) };
-    let Trilinear { i, f, base, corners: [c00, c10, c01, c11], raw } = cell;
+    let Trilinear { i, f, base, rows, dx, corners: [c00, c10, c01, c11], raw } = cell;
     let mut interior = [L::gt(zero, zero); 3];
     for a in 0..3 {
         let n = L::isplat(ctx.dims[a]);
@@ -1217,8 +1223,8 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     }
     let ok = L::and(shaded, lit);
     let voxel = match ctx.rgb {
-        // SAFETY: `i` holds clamped cells of the volume, whose colours `rgb` holds.
-        Some(rgb) => Some(unsafe { voxel_colour::<L>(ctx, rgb, &i, &f, base, lit) }),
+        // SAFETY: the rows are clamped cells of the volume, whose colours `rgb` holds.
+        Some(rgb) => Some(unsafe { voxel_colour::<L>(rgb, &rows, dx, &f, lit) }),
         None => None,
     };
     for c in 0..3 {
@@ -1235,31 +1241,16 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
 }
 
 /// `Sampler::color` with per-voxel colours, in the lanes of `m`: each channel trilinear from the
-/// cell's eight corners (a corner without a neighbour along an axis taken again, as `Sampler::cell`
-/// steps), in the scalar sampler's order, then scaled by 1/255.
+/// cell's eight corners (the [`Trilinear`] cell's `rows` and their step `dx`), in the scalar
+/// sampler's order, then scaled by 1/255.
 ///
 /// # Safety
-/// Runs with `L`'s instruction set; `i` holds clamped cell indices of the volume (base `base`,
-/// fractions `f`), whose colours `rgb` holds at 4 bytes a voxel with byte offsets below 2³¹.
+/// Runs with `L`'s instruction set; `rows` and `dx` are a [`Trilinear`] cell's, whose voxels'
+/// colours `rgb` holds at 4 bytes a voxel with byte offsets below 2³¹.
 #[inline(always)]
-unsafe fn voxel_colour<L: Lanes>(
-    ctx: &LaneContext,
-    rgb: &[u8],
-    i: &[L::I; 3],
-    f: &[L::F; 3],
-    base: L::I,
-    m: L::M,
-) -> [L::F; 3] {
-    let (zero, one) = (L::isplat(0), L::isplat(1));
-    let step = [1, ctx.stride_y, ctx.stride_z];
-    let mut d = [zero; 3];
-    for a in 0..3 {
-        d[a] = L::iselect(L::ilt(L::iadd(i[a], one), L::isplat(ctx.dims[a])), L::isplat(step[a]), zero);
-    }
-    let [dx, dy, dz] = d;
-    let rows = [base, L::iadd(base, dy), L::iadd(base, dz), L::iadd(L::iadd(base, dz), dy)];
-    let mut words = [zero; 8];
-    for (r, row) in rows.into_iter().enumerate() {
+unsafe fn voxel_colour<L: Lanes>(rgb: &[u8], rows: &[L::I; 4], dx: L::I, f: &[L::F; 3], m: L::M) -> [L::F; 3] {
+    let mut words = [L::isplat(0); 8];
+    for (r, &row) in rows.iter().enumerate() {
         // SAFETY: the caller's contract; every corner is a voxel of the volume.
         unsafe {
             words[2 * r] = L::gather_bytes(rgb, L::shl(row, 2), m);
