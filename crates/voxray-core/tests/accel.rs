@@ -487,17 +487,12 @@ fn segments_span_the_fewest_samples_asked_for() {
     let per_voxel = OpacityVolume::from_parts(by_opacity.dims(), by_opacity.opacity().to_vec(), rgb);
     for o in [&by_opacity, &per_voxel] {
         let coding = Coding::build(o, Encoder::Taylor, 0.05);
-        let shortest = [2, 4, 6];
-        let segments = shortest.map(|m| {
+        let mut segments = Vec::new();
+        for m in [2, 4, 6] {
             let s = scene(o, &coding, RenderSettings { shortest_segment: m, ..settings(Method::New, 1.0) });
-            render(&s, &camera(&s, 30.0, 20.0, true), 40, 40).stats.segments
-        });
-        assert!(segments[2] > 0, "no segment of 6 samples on the smooth volume");
-        assert!(segments.windows(2).all(|w| w[0] > w[1]), "segments by the fewest samples: {segments:?}");
-        for m in shortest {
-            let s = scene(o, &coding, RenderSettings { shortest_segment: m, ..settings(Method::New, 1.0) });
-            let kernel = Kernel::new(&s);
             let cam = camera(&s, 30.0, 20.0, true);
+            segments.push(render(&s, &cam, 40, 40).stats.segments);
+            let kernel = Kernel::new(&s);
             for (px, py) in (0..12).flat_map(|y| (0..12).map(move |x| (x, y))) {
                 let ray: Ray = cam.ray(px, py, 12, 12);
                 let Some((_, k1)) = kernel.range(&ray) else { continue };
@@ -510,6 +505,8 @@ fn segments_span_the_fewest_samples_asked_for() {
                 }
             }
         }
+        assert!(segments[2] > 0, "no segment of 6 samples on the smooth volume");
+        assert!(segments.windows(2).all(|w| w[0] > w[1]), "segments by the fewest samples: {segments:?}");
     }
 }
 
