@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Side-by-side benchmark against VTK's CPU ray caster. Makes its own virtual environment with vtk and
 # nibabel from PyPI, builds voxray in release mode, then runs vtk_compare.py (arguments pass through:
-# --scene, --size, --method, --frames, --rounds, --json).
+# --scene, --size, --method, --frames, --rounds, --threads, --json).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$here/../.."

@@ -4,7 +4,7 @@ Both render the same data, image size, sample distance (half the shortest voxel 
 auto-adjustment off), opacity ramp (per shortest voxel edge), colour, Phong material, light and
 camera. Rounds alternate VTK frames and a `voxray bench` run, so machine noise hits both; the
 script prints the median ms/frame of each side and the ratio, and saves VTK's and voxray's
-image side by side.
+image side by side. Both use every core unless --threads gives them the same smaller number.
 
 Run it through bench/peers/run.sh, which makes the virtual environment.
 """
@@ -48,7 +48,7 @@ def load(path):
     return data, img.affine
 
 
-def build(scene, data_dir, size):
+def build(scene, data_dir, size, threads=None):
     rel, lth, hth, high_op = SCENES[scene]
     data, affine = load(data_dir / rel)
     linear = affine[:3, :3]
@@ -88,6 +88,8 @@ def build(scene, data_dir, size):
     mapper.SetImageSampleDistance(1.0)
     mapper.SetMinimumImageSampleDistance(1.0)
     mapper.SetMaximumImageSampleDistance(1.0)
+    if threads:
+        mapper.SetNumberOfThreads(threads)
 
     volume = vtk.vtkVolume()
     volume.SetMapper(mapper)
@@ -146,12 +148,12 @@ def vtk_frames(window, frames):
     return times
 
 
-def voxray_bench(binary, scene, size, frames, method, data_dir):
-    out = subprocess.run(
-        [str(binary), "bench", "--scene", scene, "--size", str(size), "--frames", str(frames),
-         "--method", method, "--data-dir", str(data_dir), "--json"],
-        check=True, capture_output=True, text=True,
-    ).stdout
+def voxray_bench(binary, scene, size, frames, method, data_dir, threads=None):
+    args = [str(binary), "bench", "--scene", scene, "--size", str(size), "--frames", str(frames),
+            "--method", method, "--data-dir", str(data_dir), "--json"]
+    if threads:
+        args += ["--threads", str(threads)]
+    out = subprocess.run(args, check=True, capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
@@ -191,27 +193,34 @@ def main():
     ap.add_argument("--voxray", type=Path, default=ROOT / "target" / "release" / "voxray")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "out")
     ap.add_argument("--json", action="store_true", help="one JSON object per measurement")
+    ap.add_argument("--threads", type=int, help="threads for both renderers [default: every core]")
     a = ap.parse_args()
+    if a.threads is not None and a.threads < 1:
+        sys.exit("--threads must be at least 1")
+    if a.threads:
+        # The fixed-point mapper runs on vtkMultiThreader; cap it as well as the mapper's own count.
+        vtk.vtkMultiThreader.SetGlobalMaximumNumberOfThreads(a.threads)
     if not a.data_dir.exists():
         sys.exit(f"no data at {a.data_dir}; pass --data-dir")
     a.out.mkdir(parents=True, exist_ok=True)
     for scene in a.scene or sorted(SCENES):
         for size in a.size or [512]:
-            window = build(scene, a.data_dir, size)
+            window = build(scene, a.data_dir, size, a.threads)
             vtk_frames(window, 1)  # warm-up
             for method in a.method or ["new", "old"]:
                 vtk_ms, ours_ms = [], []
                 for _ in range(a.rounds):
                     vtk_ms += vtk_frames(window, a.frames)
-                    ours_ms += voxray_bench(a.voxray, scene, size, a.frames, method, a.data_dir)["ms_all"]
+                    ours_ms += voxray_bench(a.voxray, scene, size, a.frames, method, a.data_dir, a.threads)["ms_all"]
                 v, o = statistics.median(vtk_ms), statistics.median(ours_ms)
                 row = {"scene": scene, "size": size, "method": method, "vtk_ms": v, "voxray_ms": o,
-                       "ratio": v / o, "frames": len(vtk_ms)}
+                       "ratio": v / o, "frames": len(vtk_ms), "threads": a.threads or "all"}
                 if a.json:
                     print(json.dumps(row), flush=True)
                 else:
-                    print(f"{scene:9} {size:5}² {method:9} VTK {v:8.1f} ms  voxray {o:8.1f} ms  ratio {v / o:5.2f}×",
-                          flush=True)
+                    threads = f"  ({a.threads} thread{'s' if a.threads > 1 else ''})" if a.threads else ""
+                    print(f"{scene:9} {size:5}² {method:9} VTK {v:8.1f} ms  voxray {o:8.1f} ms  ratio {v / o:5.2f}×"
+                          f"{threads}", flush=True)
             save_side_by_side(window, a.voxray, scene, size, (a.method or ["new"])[0], a.data_dir,
                               a.out / f"vtk-vs-voxray-{scene}-{size}.png")
 
