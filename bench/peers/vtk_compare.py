@@ -137,11 +137,16 @@ def build(scene, data_dir, size, threads=None):
     return window
 
 
+def mapper_of(window):
+    """The volume mapper `build` put in the window."""
+    return window.GetRenderers().GetFirstRenderer().GetVolumes().GetLastProp().GetMapper()
+
+
 def vtk_frames(window, frames):
     times = []
     for _ in range(frames):
         # Modified() keeps VTK from reusing anything between frames.
-        window.GetRenderers().GetFirstRenderer().GetVolumes().GetLastProp().GetMapper().Modified()
+        mapper_of(window).Modified()
         t = time.perf_counter()
         window.Render()
         times.append((time.perf_counter() - t) * 1e3)
@@ -211,10 +216,13 @@ def main():
                 vtk_ms, ours_ms = [], []
                 for _ in range(a.rounds):
                     vtk_ms += vtk_frames(window, a.frames)
-                    ours_ms += voxray_bench(a.voxray, scene, size, a.frames, method, a.data_dir, a.threads)["ms_all"]
+                    ours = voxray_bench(a.voxray, scene, size, a.frames, method, a.data_dir, a.threads)
+                    ours_ms += ours["ms_all"]
                 v, o = statistics.median(vtk_ms), statistics.median(ours_ms)
+                # The thread counts each side ran with, as each reports them.
                 row = {"scene": scene, "size": size, "method": method, "vtk_ms": v, "voxray_ms": o,
-                       "ratio": v / o, "frames": len(vtk_ms), "threads": a.threads or "all"}
+                       "ratio": v / o, "frames": len(vtk_ms),
+                       "vtk_threads": mapper_of(window).GetNumberOfThreads(), "voxray_threads": ours["threads"]}
                 if a.json:
                     print(json.dumps(row), flush=True)
                 else:
