@@ -198,6 +198,44 @@ unsafe impl Lanes for Avx2 {
             (_mm256_cvtepi32_ps(lo), _mm256_cvtepi32_ps(hi))
         }
     }
+    #[inline(always)]
+    unsafe fn gather_quad(v: &[u16], i: __m256i, m: __m256) -> [__m256; 4] {
+        // SAFETY: the caller guarantees the four voxels of every masked lane lie in `v`. Lanes 0–3
+        // and 4–7 read one 64-bit word each in two gathers (each 64-bit mask lane is the sign of
+        // its widened 32-bit one); their low and high 32-bit halves are then put in lane order.
+        unsafe {
+            let at = v.as_ptr().cast::<i64>();
+            let zero = _mm256_setzero_si256();
+            let mask = _mm256_castps_si256(m);
+            let a = _mm256_mask_i32gather_epi64::<2>(
+                zero,
+                at,
+                _mm256_castsi256_si128(i),
+                _mm256_cvtepi32_epi64(_mm256_castsi256_si128(mask)),
+            );
+            let b = _mm256_mask_i32gather_epi64::<2>(
+                zero,
+                at,
+                _mm256_extracti128_si256::<1>(i),
+                _mm256_cvtepi32_epi64(_mm256_extracti128_si256::<1>(mask)),
+            );
+            // Per 128-bit half: a0 a1 b0 b1 | a2 a3 b2 b3 (low words), then lanes 0 1 2 3 | 4 5 6 7.
+            let (af, bf) = (_mm256_castsi256_ps(a), _mm256_castsi256_ps(b));
+            let near = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_castps_si256(
+                _mm256_shuffle_ps::<0b10_00_10_00>(af, bf),
+            ));
+            let far = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_castps_si256(
+                _mm256_shuffle_ps::<0b11_01_11_01>(af, bf),
+            ));
+            let low = _mm256_set1_epi32(0xffff);
+            [
+                _mm256_cvtepi32_ps(_mm256_and_si256(near, low)),
+                _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(near)),
+                _mm256_cvtepi32_ps(_mm256_and_si256(far, low)),
+                _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(far)),
+            ]
+        }
+    }
 }
 
 /// Evaluates `batch` (one ray's or two rays' halves: the kernel joins two rays' batches only with

@@ -176,6 +176,29 @@ unsafe impl Lanes for Avx512 {
             (_mm512_cvtepi32_ps(lo), _mm512_cvtepi32_ps(hi))
         }
     }
+    #[inline(always)]
+    unsafe fn gather_quad(v: &[u16], i: __m512i, m: __mmask16) -> [__m512; 4] {
+        // SAFETY: the caller guarantees the four voxels of every masked lane lie in `v`. Lanes 0–7
+        // and 8–15 read one 64-bit word each in two gathers; their low and high 32-bit halves are
+        // then gathered into lane order by two permutations.
+        unsafe {
+            let at = v.as_ptr().cast::<i64>();
+            let zero = _mm512_setzero_si512();
+            let a = _mm512_mask_i32gather_epi64::<2>(zero, m as __mmask8, _mm512_castsi512_si256(i), at);
+            let b = _mm512_mask_i32gather_epi64::<2>(zero, (m >> 8) as __mmask8, _mm512_extracti64x4_epi64::<1>(i), at);
+            let even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
+            let odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
+            let near = _mm512_permutex2var_epi32(a, even, b);
+            let far = _mm512_permutex2var_epi32(a, odd, b);
+            let low = _mm512_set1_epi32(0xffff);
+            [
+                _mm512_cvtepi32_ps(_mm512_and_si512(near, low)),
+                _mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(near)),
+                _mm512_cvtepi32_ps(_mm512_and_si512(far, low)),
+                _mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(far)),
+            ]
+        }
+    }
 }
 
 /// Evaluates `batch`: one vector of 16 lanes, or two (two rays' batches joined) whose instructions

@@ -583,6 +583,12 @@ pub(crate) unsafe trait Lanes {
     /// # Safety
     /// In the lanes of `active`: `i + 1 < v.len()` where `m`, `1 ≤ i < v.len()` elsewhere.
     unsafe fn gather_corner(v: &[u16], i: Self::I, m: Self::M, active: Self::M) -> (Self::F, Self::F);
+    /// The voxels `v[i] … v[i + 3]` of each lane of `m` as floats, read as one 64-bit gather per
+    /// lane (0 in the other lanes, which read nothing).
+    ///
+    /// # Safety
+    /// `i + 3 < v.len()` in every lane of `m`.
+    unsafe fn gather_quad(v: &[u16], i: Self::I, m: Self::M) -> [Self::F; 4];
 }
 
 /// Rays [`leap`] walks at once: four vectors of 16 lanes, whose independent chains of code reads
@@ -1053,23 +1059,19 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     // SAFETY (all `pair` calls): see above.
     // The cell's own four rows V(0|1, dy, dz), dy, dz ∈ {0, 1}, are the opacity's corners: in an
     // interior cell every corner has its neighbour.
-    // x layers −1 and 2: V(−1, ·) from the pairs at x − 1, V(2, ·) from those at x + 1.
-    let (m00, m10, m01, m11) = unsafe {
-        (
-            pair::<L>(v, b, gmask, sy, sz, [-1, 0, 0]).0,
-            pair::<L>(v, b, gmask, sy, sz, [-1, 1, 0]).0,
-            pair::<L>(v, b, gmask, sy, sz, [-1, 0, 1]).0,
-            pair::<L>(v, b, gmask, sy, sz, [-1, 1, 1]).0,
-        )
-    };
-    let (p00, p10, p01, p11) = unsafe {
-        (
-            pair::<L>(v, b, gmask, sy, sz, [1, 0, 0]).1,
-            pair::<L>(v, b, gmask, sy, sz, [1, 1, 0]).1,
-            pair::<L>(v, b, gmask, sy, sz, [1, 0, 1]).1,
-            pair::<L>(v, b, gmask, sy, sz, [1, 1, 1]).1,
-        )
-    };
+    // x layers −1 and 2: each of the four rows V(−1 … 2, dy, dz) read whole, one 64-bit gather a
+    // lane where the pairs at x − 1 and x + 1 took two 32-bit ones, for its outer two voxels (the
+    // inner two are the corners, read already; reading whole rows for the corners too would make
+    // an unlit batch, which stops before the gradient, read more).
+    let back = L::iadd(b, L::isplat(-1));
+    let whole = [back, L::iadd(back, sy), L::iadd(back, sz), L::iadd(L::iadd(back, sy), sz)];
+    let mut outer = [(zero, zero); 4];
+    for (o, &row) in outer.iter_mut().zip(&whole) {
+        // SAFETY: see above.
+        let [m, _, _, p] = unsafe { L::gather_quad(v, row, gmask) };
+        *o = (m, p);
+    }
+    let [(m00, p00), (m10, p10), (m01, p01), (m11, p11)] = outer;
     // x layers: lerp(lerp(V(k,0,0), V(k,1,0), fy), lerp(V(k,0,1), V(k,1,1), fy), fz).
     let gx = axis::<L>(
         lerp2::<L>(m00, m10, m01, m11, fy, fz),

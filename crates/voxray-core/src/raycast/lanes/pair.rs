@@ -174,4 +174,10 @@ unsafe impl<L: Lanes> Lanes for Pair<L> {
             unsafe { (L::gather_corner(v, i[0], m[0], active[0]), L::gather_corner(v, i[1], m[1], active[1])) };
         ([a.0, b.0], [a.1, b.1])
     }
+    #[inline(always)]
+    unsafe fn gather_quad(v: &[u16], i: Self::I, m: Self::M) -> [Self::F; 4] {
+        // SAFETY: the caller's contract, half by half.
+        let (a, b) = unsafe { (L::gather_quad(v, i[0], m[0]), L::gather_quad(v, i[1], m[1])) };
+        [[a[0], b[0]], [a[1], b[1]], [a[2], b[2]], [a[3], b[3]]]
+    }
 }
