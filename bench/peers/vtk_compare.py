@@ -153,13 +153,21 @@ def vtk_frames(window, frames):
     return times
 
 
+def run_voxray(args):
+    """Runs voxray; a failure ends the benchmark with voxray's own message."""
+    done = subprocess.run(args, capture_output=True, text=True)
+    if done.returncode != 0:
+        message = done.stderr.strip() or f"exit status {done.returncode}"
+        sys.exit(f"voxray failed ({' '.join(args[1:3])} ...): {message}")
+    return done.stdout
+
+
 def voxray_bench(binary, scene, size, frames, method, data_dir, threads=None):
     args = [str(binary), "bench", "--scene", scene, "--size", str(size), "--frames", str(frames),
             "--method", method, "--data-dir", str(data_dir), "--json"]
     if threads:
         args += ["--threads", str(threads)]
-    out = subprocess.run(args, check=True, capture_output=True, text=True).stdout
-    return json.loads(out.strip().splitlines()[-1])
+    return json.loads(run_voxray(args).strip().splitlines()[-1])
 
 
 def save_side_by_side(window, binary, scene, size, method, data_dir, path):
@@ -168,8 +176,8 @@ def save_side_by_side(window, binary, scene, size, method, data_dir, path):
     grab.ReadFrontBufferOff()
     grab.Update()
     ours = path.with_name(path.stem + "-voxray.png")
-    subprocess.run([str(binary), "render", "--scene", scene, "--size", str(size), "--method", method,
-                    "--data-dir", str(data_dir), "-o", str(ours)], check=True, capture_output=True)
+    run_voxray([str(binary), "render", "--scene", scene, "--size", str(size), "--method", method,
+                "--data-dir", str(data_dir), "-o", str(ours)])
     reader = vtk.vtkPNGReader()
     reader.SetFileName(str(ours))
     reader.Update()
@@ -187,21 +195,36 @@ def save_side_by_side(window, binary, scene, size, method, data_dir, path):
     writer.Write()
 
 
+def whole(lo, hi=None):
+    """An argparse type: a whole number from `lo` (to `hi`)."""
+    def parse(text):
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if n < lo or (hi is not None and n > hi):
+            bound = f"from {lo} to {hi}" if hi is not None else f"at least {lo}"
+            raise argparse.ArgumentTypeError(f"{n} is out of range: it must be {bound}")
+        return n
+    return parse
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scene", action="append", choices=sorted(SCENES), help="scene(s) [default: all four]")
-    ap.add_argument("--size", type=int, action="append", help="image size(s) [default: 512]")
-    ap.add_argument("--method", action="append", help="voxray method(s) [default: new and old]")
-    ap.add_argument("--frames", type=int, default=5, help="frames per side per round")
-    ap.add_argument("--rounds", type=int, default=3, help="alternating rounds")
+    ap.add_argument("--size", type=whole(1, 8192), action="append", help="image size(s), 1-8192 [default: 512]")
+    ap.add_argument("--method", action="append", choices=["reference", "old", "new"],
+                    help="voxray method(s) [default: new and old]")
+    ap.add_argument("--frames", type=whole(1), default=5, help="frames per side per round")
+    ap.add_argument("--rounds", type=whole(1), default=3, help="alternating rounds")
     ap.add_argument("--data-dir", type=Path, default=ROOT.parent / "shared" / "data")
     ap.add_argument("--voxray", type=Path, default=ROOT / "target" / "release" / "voxray")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "out")
     ap.add_argument("--json", action="store_true", help="one JSON object per measurement")
-    ap.add_argument("--threads", type=int, help="threads for both renderers [default: every core]")
+    ap.add_argument("--threads", type=whole(1), help="threads for both renderers [default: every core]")
     a = ap.parse_args()
-    if a.threads is not None and a.threads < 1:
-        sys.exit("--threads must be at least 1")
+    if not a.voxray.exists():
+        sys.exit(f"no voxray binary at {a.voxray}; build it with `cargo build --release` or pass --voxray")
     if a.threads:
         # The fixed-point mapper runs on vtkMultiThreader; cap it as well as the mapper's own count.
         vtk.vtkMultiThreader.SetGlobalMaximumNumberOfThreads(a.threads)
