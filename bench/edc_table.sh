@@ -5,6 +5,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 frames=${1:-5}
+if ! [[ "$frames" =~ ^[1-9][0-9]*$ ]]; then
+  echo "bench/edc_table.sh: FRAMES must be a whole number of at least 1, not '$frames'" >&2
+  exit 2
+fi
 bin=target/release/voxray
 [ -x "$bin" ] || cargo build --release -p voxray-cli
 echo "| scene | view | size | ref ms | old ms | new ms | speedup-I | samples old | samples new | speedup-II | error % (new vs old) | avg coherence | encode ms |"

@@ -7,6 +7,14 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 method=${1:-new}
 frames=${2:-3}
+case "$method" in
+  reference|old|new) ;;
+  *) echo "bench/scaling.sh: unknown method '$method' (reference, old or new); usage: bench/scaling.sh [METHOD] [FRAMES]" >&2; exit 2 ;;
+esac
+if ! [[ "$frames" =~ ^[1-9][0-9]*$ ]]; then
+  echo "bench/scaling.sh: FRAMES must be a whole number of at least 1, not '$frames'" >&2
+  exit 2
+fi
 bin=target/release/voxray
 [ -x "$bin" ] || cargo build --release -p voxray-cli
 mkdir -p bench/out
@@ -15,8 +23,14 @@ out=bench/out/scaling.json
 for vol in 128 256 512; do
   for size in 256 512 1024; do
     log=$(mktemp)
-    json=$(/usr/bin/time -v "$bin" bench --scene E-semi --resample "$vol,$vol,$vol" --size "$size" \
-             --frames "$frames" --method "$method" --no-cache --json 2>"$log")
+    if ! json=$(/usr/bin/time -v "$bin" bench --scene E-semi --resample "$vol,$vol,$vol" --size "$size" \
+                  --frames "$frames" --method "$method" --no-cache --json 2>"$log"); then
+      # voxray's own message: what precedes the timing report.
+      echo "bench/scaling.sh: voxray bench failed for the volume at ${vol}³, image ${size}²:" >&2
+      sed -e '/Command being timed/,$d' -e '/^Command exited with/d' "$log" >&2
+      rm -f "$log"
+      exit 1
+    fi
     rss=$(awk -F: '/Maximum resident set size/ {gsub(/ /, "", $2); print $2}' "$log")
     rm -f "$log"
     python3 -c "import json,sys; d=json.loads(sys.argv[1]); d['volume']=int(sys.argv[2]); d['peak_rss_kib']=int(sys.argv[3]); print(json.dumps(d))" \
