@@ -171,14 +171,12 @@ unsafe impl Lanes for Avx2 {
     unsafe fn gather_pair(v: &[u16], i: __m256i, m: __m256) -> (__m256, __m256) {
         // SAFETY: the caller guarantees both voxels of every masked lane lie in `v`.
         unsafe {
-            let w = _mm256_mask_i32gather_epi32::<2>(
+            voxels(_mm256_mask_i32gather_epi32::<2>(
                 _mm256_setzero_si256(),
                 v.as_ptr().cast::<i32>(),
                 i,
                 _mm256_castps_si256(m),
-            );
-            let lo = _mm256_and_si256(w, _mm256_set1_epi32(0xffff));
-            (_mm256_cvtepi32_ps(lo), _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(w)))
+            ))
         }
     }
     #[inline(always)]
@@ -227,14 +225,19 @@ unsafe impl Lanes for Avx2 {
             let far = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_castps_si256(
                 _mm256_shuffle_ps::<0b11_01_11_01>(af, bf),
             ));
-            let low = _mm256_set1_epi32(0xffff);
-            [
-                _mm256_cvtepi32_ps(_mm256_and_si256(near, low)),
-                _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(near)),
-                _mm256_cvtepi32_ps(_mm256_and_si256(far, low)),
-                _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(far)),
-            ]
+            let ((v0, v1), (v2, v3)) = (voxels(near), voxels(far));
+            [v0, v1, v2, v3]
         }
+    }
+}
+
+/// The two voxels each 32-bit lane of `w` holds (low half first) as floats.
+#[inline(always)]
+fn voxels(w: __m256i) -> (__m256, __m256) {
+    // SAFETY: AVX2, as for every method above.
+    unsafe {
+        let lo = _mm256_and_si256(w, _mm256_set1_epi32(0xffff));
+        (_mm256_cvtepi32_ps(lo), _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(w)))
     }
 }
 

@@ -158,11 +158,7 @@ unsafe impl Lanes for Avx512 {
     #[inline(always)]
     unsafe fn gather_pair(v: &[u16], i: __m512i, m: __mmask16) -> (__m512, __m512) {
         // SAFETY: the caller guarantees both voxels of every masked lane lie in `v`.
-        unsafe {
-            let w = _mm512_mask_i32gather_epi32::<2>(_mm512_setzero_si512(), m, i, v.as_ptr().cast::<i32>());
-            let lo = _mm512_and_si512(w, _mm512_set1_epi32(0xffff));
-            (_mm512_cvtepi32_ps(lo), _mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(w)))
-        }
+        unsafe { voxels(_mm512_mask_i32gather_epi32::<2>(_mm512_setzero_si512(), m, i, v.as_ptr().cast::<i32>())) }
     }
     #[inline(always)]
     unsafe fn gather_corner(v: &[u16], i: __m512i, m: __mmask16, active: __mmask16) -> (__m512, __m512) {
@@ -188,16 +184,20 @@ unsafe impl Lanes for Avx512 {
             let b = _mm512_mask_i32gather_epi64::<2>(zero, (m >> 8) as __mmask8, _mm512_extracti64x4_epi64::<1>(i), at);
             let even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
             let odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
-            let near = _mm512_permutex2var_epi32(a, even, b);
-            let far = _mm512_permutex2var_epi32(a, odd, b);
-            let low = _mm512_set1_epi32(0xffff);
-            [
-                _mm512_cvtepi32_ps(_mm512_and_si512(near, low)),
-                _mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(near)),
-                _mm512_cvtepi32_ps(_mm512_and_si512(far, low)),
-                _mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(far)),
-            ]
+            let (v0, v1) = voxels(_mm512_permutex2var_epi32(a, even, b));
+            let (v2, v3) = voxels(_mm512_permutex2var_epi32(a, odd, b));
+            [v0, v1, v2, v3]
         }
+    }
+}
+
+/// The two voxels each 32-bit lane of `w` holds (low half first) as floats.
+#[inline(always)]
+fn voxels(w: __m512i) -> (__m512, __m512) {
+    // SAFETY: AVX-512F, as for every method above.
+    unsafe {
+        let lo = _mm512_and_si512(w, _mm512_set1_epi32(0xffff));
+        (_mm512_cvtepi32_ps(lo), _mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(w)))
     }
 }
 

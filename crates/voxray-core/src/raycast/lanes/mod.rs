@@ -1062,13 +1062,13 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     // x layers −1 and 2: each of the four rows V(−1 … 2, dy, dz) read whole, one 64-bit gather a
     // lane where the pairs at x − 1 and x + 1 took two 32-bit ones, for its outer two voxels (the
     // inner two are the corners, read already; reading whole rows for the corners too would make
-    // an unlit batch, which stops before the gradient, read more).
-    let back = L::iadd(b, L::isplat(-1));
-    let whole = [back, L::iadd(back, sy), L::iadd(back, sz), L::iadd(L::iadd(back, sy), sz)];
+    // an unlit batch, which stops before the gradient, read more). In the lanes of `gmask` the
+    // cell's `rows` are an interior cell's; the others read nothing.
+    let back = L::isplat(-1);
     let mut outer = [(zero, zero); 4];
-    for (o, &row) in outer.iter_mut().zip(&whole) {
+    for (o, &row) in outer.iter_mut().zip(&rows) {
         // SAFETY: see above.
-        let [m, _, _, p] = unsafe { L::gather_quad(v, row, gmask) };
+        let [m, _, _, p] = unsafe { L::gather_quad(v, L::iadd(row, back), gmask) };
         *o = (m, p);
     }
     let [(m00, p00), (m10, p10), (m01, p01), (m11, p11)] = outer;
