@@ -335,6 +335,12 @@ pub struct RenderArgs {
     #[arg(long)]
     pub no_octant_leaps: bool,
 
+    /// Cast the rays of methods `old` and `new` in batches of one ray's samples in the SIMD lanes
+    /// instead of in packets of rays, one ray a lane (the default where the lanes take the scene).
+    /// For comparisons; the image is the same.
+    #[arg(long)]
+    pub no_packets: bool,
+
     /// SIMD lanes for sampling: auto (the widest this CPU has), scalar, avx2 or avx512. Every path
     /// gives the same image bytes; a path the CPU lacks falls back to the next narrower one.
     /// [default: auto]

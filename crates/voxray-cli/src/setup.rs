@@ -277,6 +277,7 @@ impl Job {
             shortest_segment: args.shortest_segment.unwrap_or(defaults.shortest_segment),
             occupancy: !args.no_occupancy,
             octant_leaps: !args.no_octant_leaps,
+            packets: !args.no_packets,
         };
         let encoder = parse_encoder(args.encoder.as_deref().unwrap_or("taylor"))?;
         let material = Material::default();

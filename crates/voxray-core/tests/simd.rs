@@ -1,6 +1,6 @@
-//! The SIMD sample lanes against the scalar kernel: every path this CPU has gives the same image
-//! bytes and the same sample counts as `Simd::Scalar` (which casts rays one sample at a time,
-//! without the batches), for every method, both projections, point and
+//! The SIMD sample lanes against the scalar kernel: every path this CPU has, with rays in packets
+//! (a ray a lane) and in batches (a ray's samples in the lanes), gives the same image bytes and the
+//! same sample counts as `Simd::Scalar` (which casts rays one sample at a time), for every method, both projections, point and
 //! directional lights, colour by opacity and per voxel, and volumes small enough that many samples
 //! fall in border cells (which the lanes hand back to the scalar code).
 
@@ -63,13 +63,15 @@ impl Case {
         render(&scene, &cam, size.0, size.1)
     }
 
-    /// Renders with every path; each must equal the scalar frame exactly.
+    /// Renders with every path, rays in packets and in batches; each must equal the scalar frame
+    /// exactly.
     fn check(&self, base: RenderSettings, az: f64, el: f64, perspective: bool) -> Result<(), TestCaseError> {
         let size = (23, 19);
         let scalar = self.render(RenderSettings { simd: Simd::Scalar, ..base }, az, el, perspective, size);
-        for simd in simd_paths() {
-            let f = self.render(RenderSettings { simd, ..base }, az, el, perspective, size);
-            prop_assert!(f.image == scalar.image, "{} image differs from scalar", simd.name());
+        for (simd, packets) in simd_paths().into_iter().flat_map(|s| [(s, true), (s, false)]) {
+            let f = self.render(RenderSettings { simd, packets, ..base }, az, el, perspective, size);
+            let name = format!("{}{}", simd.name(), if packets { "" } else { " (batches)" });
+            prop_assert!(f.image == scalar.image, "{name} image differs from scalar");
             // Time, and what the batched walk does ahead of an early termination, differ by path;
             // without early termination the walks are the same, fetches too (the lanes leap as
             // far as the scalar walker).
@@ -82,7 +84,7 @@ impl Case {
                 }
                 s
             };
-            prop_assert_eq!(strip(f.stats), strip(scalar.stats), "{} statistics differ", simd.name());
+            prop_assert_eq!(strip(f.stats), strip(scalar.stats), "{} statistics differ", name);
         }
         Ok(())
     }

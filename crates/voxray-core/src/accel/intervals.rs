@@ -145,6 +145,12 @@ impl<'a> Walker<'a> {
         (self.along, self.down)
     }
 
+    /// Samples per voxel of chessboard length and the rounding margin, in the walker's fixed point
+    /// (for walkers in SIMD lanes, whose dense runs [`Walker::interval`] counts from them).
+    pub(crate) fn run_terms(&self) -> (i64, i64) {
+        (self.per_voxel, self.margin)
+    }
+
     /// The interval starting at sample `k`, at index-space position `p`; `last` is the ray's last
     /// sample index inside the volume.
     #[inline]

@@ -12,15 +12,15 @@ use glam::{Vec3, Vec3A};
 use rayon::prelude::*;
 
 use super::lanes::{
-    self, AHEAD, Batch, Evaluated, HALF, LANES, LaneContext, LeapContext, LeapLanes, RayLine, SEGMENT, Simd, WALKERS,
-    WIDE,
+    self, AHEAD, Accum, Batch, Entry, Evaluated, HALF, LANES, LaneContext, LeapContext, LeapLanes, PacketContext,
+    PacketCounts, PacketLanes, PacketRay, RayLine, SEGMENT, Simd, WALKERS, WIDE,
 };
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
 use crate::accel::intervals::{Interval, Method, Walker};
 use crate::accel::{Bricks, Encoder, empty_at_distance};
 use crate::camera::Ray;
-use crate::shade::{Shader, Shading};
+use crate::shade::{KernelLight, Shader, Shading};
 use crate::transfer::VoxelColor;
 
 /// `α' = 1 − (1 − α)^(Δs/Δs₀)`: opacity of a sample taken over Δs when the transfer function gives it
@@ -370,6 +370,20 @@ impl Default for Ahead {
 
 /// Scratch of [`Kernel::resample_ray`]: a batch (and a second ray's, joined to it as the render
 /// joins them) and what the lanes made of it.
+/// A thread's scratch for [`Kernel::cast_packet`].
+#[derive(Default)]
+pub(crate) struct PacketScratch {
+    rays: Vec<PacketRay>,
+    index: Vec<usize>,
+    results: Vec<Accum>,
+    lanes: Box<PacketLanes>,
+    out: Box<Evaluated>,
+    walk: Box<LeapLanes>,
+    queue: Vec<Entry>,
+    parked: Vec<Entry>,
+    handoff: Vec<Entry>,
+}
+
 #[derive(Default)]
 pub(crate) struct Scratch {
     batch: Batch,
@@ -463,6 +477,8 @@ pub struct Kernel<'a> {
     /// lanes ([`lanes::segments`]), with this colour by opacity (semi, opaque − semi): method `new`,
     /// segments composited by loop, weighed lanes, colour by opacity.
     seg_tint: Option<([f32; 3], [f32; 3])>,
+    /// Whether rays are cast in packets, one a lane, where the kernel allows it.
+    packets: bool,
 }
 
 impl<'a> Kernel<'a> {
@@ -529,6 +545,7 @@ impl<'a> Kernel<'a> {
             },
             lanes,
             leap,
+            packets: s.packets,
         }
     }
 
@@ -567,6 +584,7 @@ impl<'a> Kernel<'a> {
                 VoxelColor::PerVoxel(rgb) if rgb.len() < i32::MAX as usize / 4 => Some(rgb.as_flattened()),
                 _ => None,
             },
+            point_lights: sh.lights.iter().any(|l| matches!(l, KernelLight::Point { .. })),
         })
     }
 
@@ -1025,11 +1043,17 @@ impl<'a> Kernel<'a> {
     /// Casts one ray one sample at a time: the scalar path, without batches (the same samples,
     /// composited in the same order, as [`Kernel::cast_group`]).
     pub(crate) fn cast_one(&self, ray: &Ray, stats: &mut Stats, leap_codes: Option<&'a [u8]>) -> [f32; 4] {
-        let Some(w) = self.begin(ray, stats, leap_codes) else { return self.miss() };
-        let mut acc = Accumulator::EMPTY;
+        match self.begin(ray, stats, leap_codes) {
+            Some(w) => self.walk_from(&w, w.k, Accumulator::EMPTY, stats),
+            None => self.miss(),
+        }
+    }
+
+    /// [`Kernel::cast_one`] of a ray begun, from its sample `k` (before that sample's fetch, and
+    /// with no coherent segment's end buffered) with `acc` accumulated.
+    fn walk_from(&self, w: &RayWalk, mut k: i64, mut acc: Accumulator, stats: &mut Stats) -> [f32; 4] {
         // The far end of the last coherent segment, reused as the next one's start (`sampleBuffered`).
         let mut buffered: Option<(i64, Sample)> = None;
-        let mut k = w.k;
         'ray: while k <= w.k1 {
             let interval = match &w.walker {
                 Some(walker) => {
@@ -1048,7 +1072,7 @@ impl<'a> Kernel<'a> {
                     for j in k..end {
                         let s = match (j == k, start) {
                             (true, Some(s)) => s,
-                            _ => self.sample_counted(&w, j, stats),
+                            _ => self.sample_counted(w, j, stats),
                         };
                         stats.composited += 1;
                         if s.alpha > 0.0 && self.composite(&mut acc, s.alpha, &s.shading, s.color) {
@@ -1059,8 +1083,8 @@ impl<'a> Kernel<'a> {
                     k = end;
                 }
                 Interval::Coherent { end } => {
-                    let s0 = start.unwrap_or_else(|| self.sample_counted(&w, k, stats));
-                    let s1 = self.sample_counted(&w, end, stats);
+                    let s0 = start.unwrap_or_else(|| self.sample_counted(w, k, stats));
+                    let s1 = self.sample_counted(w, end, stats);
                     stats.segments += 1;
                     stats.composited += (end - k) as u64;
                     if self.composite_segment(&mut acc, &s0, &s1, end - k) {
@@ -1073,6 +1097,164 @@ impl<'a> Kernel<'a> {
             }
         }
         self.pixel(&acc)
+    }
+
+    /// The packets' settings, where this kernel casts rays in packets ([`lanes::cast_packets`]):
+    /// method `old` on a lane path that weighs its samples and colours by opacity.
+    fn packet_context(&self) -> Option<PacketContext> {
+        let half = self.weigh?;
+        let ctx = self.lanes.as_ref()?;
+        (matches!(self.method, Method::Old | Method::New)
+            && self.leap.is_some()
+            && (ctx.tint.is_some() || ctx.rgb.is_some())
+            && self.packets)
+            .then_some(PacketContext {
+                run: self.dense_run as i32,
+                termination: self.termination,
+                half,
+                opaque_below: OPAQUE_BELOW,
+                scene: ctx.point_lights,
+                segments_from: self.segments_from.map_or(0, |n| n.max(2) as i32),
+            })
+    }
+
+    /// Whether [`Kernel::cast_packet`] takes this kernel's rays.
+    pub(crate) fn casts_packets(&self) -> bool {
+        self.packet_context().is_some()
+    }
+
+    /// Casts `rays` (a band's, in order) in packets of rays, one a lane ([`lanes::cast_packets`]),
+    /// into `pixels`: the scalar path's pixels and statistics. A ray whose walk the lanes cannot
+    /// take is cast by [`Kernel::cast_one`]'s loop.
+    pub(crate) fn cast_packet(
+        &self,
+        rays: &[Ray],
+        leap_codes: Option<&'a [u8]>,
+        stats: &mut Stats,
+        scratch: &mut PacketScratch,
+        pixels: &mut [[f32; 4]],
+    ) {
+        let (Some(pc), Some(ctx), Some(leap)) = (self.packet_context(), &self.lanes, &self.leap) else {
+            unreachable!("cast_packet without packets");
+        };
+        let leap = LeapContext { codes: leap_codes.unwrap_or(leap.codes), ..*leap };
+        let PacketScratch { rays: taken, index, results, lanes: st, out, walk, queue, parked, handoff } = scratch;
+        let mut walk_k = [0i32; WALKERS];
+        taken.clear();
+        index.clear();
+        for (g, ray) in rays.iter().enumerate() {
+            let Some(w) = self.begin(ray, stats, leap_codes) else {
+                pixels[g] = self.miss();
+                continue;
+            };
+            let Some(walker) = &w.walker else {
+                pixels[g] = self.walk_from(&w, w.k, Accumulator::EMPTY, stats);
+                continue;
+            };
+            let (along, down) = walker.leap_terms();
+            let (per_voxel, margin) = walker.run_terms();
+            // Lane arithmetic is 32-bit (as for the walker lanes of `cast_group`), and so are the
+            // dense runs' fixed-point counts.
+            if along.iter().any(|&s| s < 128.0) && w.k >= 0 && w.k1 < 1 << 30 && per_voxel < (1 << 31) / 128 {
+                taken.push(PacketRay {
+                    line: w.line,
+                    k0: w.k as i32,
+                    k1: w.k1 as i32,
+                    along,
+                    down,
+                    per_voxel: per_voxel as i32,
+                    margin: margin as i32,
+                });
+                index.push(g);
+            } else {
+                pixels[g] = self.walk_from(&w, w.k, Accumulator::EMPTY, stats);
+            }
+        }
+        results.clear();
+        results.resize(taken.len(), Accum { color: [0.0; 3], transparency: 1.0 });
+        let mut counts = PacketCounts::default();
+        // Rays walk empty cells in the walker lanes, a group at a time (their reads in flight
+        // together), and sample in the packets' lanes: each ray first walks to its first
+        // material, and a ray a packet parks in a gap walks across it. A ray that walks out of
+        // the volume keeps what it accumulated; the others queue for a lane.
+        parked.clear();
+        handoff.clear();
+        parked.extend((0..taken.len()).map(|i| Entry { ray: i as u32, k: taken[i].k0, acc: [0.0, 0.0, 0.0, 1.0] }));
+        let mut live = 0u32;
+        loop {
+            queue.clear();
+            for chunk in parked.chunks(WALKERS) {
+                let mut on = 0u64;
+                for (g, e) in chunk.iter().enumerate() {
+                    let r = &taken[e.ray as usize];
+                    walk.set(g, (e.k, r.k1), &r.line, r.along, r.down);
+                    on |= 1 << g;
+                }
+                let mut met = 0u64;
+                let mut fetches = 0;
+                let mut stop = |g: usize, k: i32, _: Option<u8>| {
+                    walk_k[g] = k;
+                    met |= 1 << g;
+                    None
+                };
+                assert!(
+                    lanes::leap(self.simd, &leap, walk, on, &mut fetches, &mut stop),
+                    "a lane path without walkers"
+                );
+                counts.fetches += fetches;
+                for (g, e) in chunk.iter().enumerate() {
+                    if met >> g & 1 == 1 {
+                        queue.push(Entry { k: walk_k[g], ..*e });
+                    } else {
+                        let [r, gr, b, t] = e.acc;
+                        results[e.ray as usize] = Accum { color: [r, gr, b], transparency: t };
+                    }
+                }
+            }
+            parked.clear();
+            if queue.is_empty() && live == 0 {
+                break;
+            }
+            // SAFETY: the lanes' context is this kernel's (checked by `LaneContext::supports`),
+            // the codes are the coding's padded bricks, and the rays were checked above.
+            let cast = unsafe {
+                lanes::cast_packets(
+                    self.simd,
+                    ctx,
+                    &leap,
+                    &pc,
+                    taken,
+                    (queue, parked, handoff),
+                    results,
+                    &mut counts,
+                    (st, &mut live),
+                    out,
+                )
+            };
+            assert!(cast, "a lane path without packets");
+            if parked.is_empty() && live == 0 {
+                break;
+            }
+        }
+        for (&g, r) in index.iter().zip(results.iter()) {
+            pixels[g] = self.pixel(&Accumulator { color: Vec3A::from_array(r.color), transparency: r.transparency });
+        }
+        // Rays handed over at a coherent segment go on one sample at a time, from there.
+        for e in handoff.iter() {
+            let g = index[e.ray as usize];
+            // A ray taken met the volume (its statistics were counted then).
+            if let Some(w) = self.begin(&rays[g], &mut Stats::default(), leap_codes) {
+                let [r, gr, b, t] = e.acc;
+                let acc = Accumulator { color: Vec3A::new(r, gr, b), transparency: t };
+                pixels[g] = self.walk_from(&w, e.k as i64, acc, stats);
+            }
+        }
+        stats.samples += counts.samples;
+        stats.composited += counts.samples;
+        stats.evaluated += counts.samples;
+        stats.shaded += counts.shaded;
+        stats.fetches += counts.fetches;
+        stats.terminated += counts.terminated;
     }
 
     /// Casts up to [`GROUP`] rays side by side; writes each one's RGB (background composited) and
@@ -1118,13 +1300,7 @@ impl<'a> Kernel<'a> {
                         // Lane arithmetic is 32-bit: a leap of d < 128 voxels along the axis the
                         // ray moves most along is under 2¹⁴ samples, and k.
                         if along.iter().any(|&s| s < 128.0) && w.k >= 0 && w.k1 < 1 << 30 {
-                            leap.k1[g] = w.k1 as i32;
-                            for a in 0..3 {
-                                leap.o[a][g] = w.line.o[a];
-                                leap.d[a][g] = w.line.d[a];
-                                leap.along[a][g] = along[a];
-                                leap.down[a][g] = -(down[a] as i32);
-                            }
+                            leap.set(g, (w.k as i32, w.k1 as i32), &w.line, along, down);
                             vector |= 1u64 << g;
                         }
                     }

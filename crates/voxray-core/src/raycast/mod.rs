@@ -68,6 +68,12 @@ pub struct RenderSettings {
     /// about a byte per voxel, made once per coding.
     #[serde(default = "on")]
     pub octant_leaps: bool,
+    /// Cast the rays of methods `old` and `new` in packets, a ray in each SIMD lane, where the
+    /// lanes weigh their samples (opacity correction exponent ½ or 1) and colour them: on by
+    /// default, off to compare with batches of one ray's samples in the lanes. The same image
+    /// bytes and statistics either way but for the fetches.
+    #[serde(default = "on")]
+    pub packets: bool,
     /// The fewest samples (steps of Δs) a coherent segment of method `new` spans (at least 2,
     /// Fig. 4.27's rule): 4 by default, which at the half-voxel step is SPEC §6's `d ≥ 2` voxels.
     /// A segment spares the evaluation of the samples inside it for a code read and a segment's
@@ -133,6 +139,7 @@ impl Default for RenderSettings {
             dense_run: DEFAULT_DENSE_RUN,
             occupancy: true,
             octant_leaps: true,
+            packets: true,
             shortest_segment: DEFAULT_SHORTEST_SEGMENT,
         }
     }
@@ -483,6 +490,10 @@ pub fn resample_bound(scene: &Scene, camera: &Camera, width: usize, height: usiz
 thread_local! {
     /// Each thread's group scratch, kept from render to render.
     static SCRATCH: std::cell::RefCell<Box<march::GroupScratch>> = std::cell::RefCell::default();
+    /// Each thread's packet scratch and a band's rays, their pixels and results.
+    #[allow(clippy::type_complexity)]
+    static PACKETS: std::cell::RefCell<(march::PacketScratch, Vec<Ray>, Vec<(usize, usize)>, Vec<[f32; 4]>)> =
+        std::cell::RefCell::default();
 }
 
 /// Casts the rays of the band of rows from `y0` whose pixels are `px`, each row at the columns of
@@ -503,6 +514,37 @@ fn cast_band(
             let leap_codes = kernel.octant_codes(rays);
             for (ray, &(y, x)) in rays.iter().zip(at) {
                 px[(y - y0) * width + x] = kernel.cast_one(ray, stats, leap_codes);
+            }
+        });
+        return;
+    }
+    if kernel.casts_packets() {
+        PACKETS.with_borrow_mut(|(scratch, rays, at, out)| {
+            // The band's groups, cast together while they leap by the same codes (a group's
+            // octant's where its rays share one, as in `cast_group`).
+            let mut cast = |codes: Option<&[u8]>, rays: &mut Vec<Ray>, at: &mut Vec<(usize, usize)>| {
+                out.resize(rays.len(), [0.0; 4]);
+                kernel.cast_packet(rays, codes, stats, scratch, out);
+                for (&(y, x), p) in at.iter().zip(out.iter()) {
+                    px[(y - y0) * width + x] = *p;
+                }
+                rays.clear();
+                at.clear();
+            };
+            rays.clear();
+            at.clear();
+            let mut codes = None;
+            band_groups(pixels, spans, occupied, y0, |r, a| {
+                let these = kernel.octant_codes(r);
+                if !rays.is_empty() && these.map(<[u8]>::as_ptr) != codes.map(<[u8]>::as_ptr) {
+                    cast(codes, rays, at);
+                }
+                codes = these;
+                rays.extend_from_slice(r);
+                at.extend_from_slice(a);
+            });
+            if !rays.is_empty() {
+                cast(codes, rays, at);
             }
         });
         return;

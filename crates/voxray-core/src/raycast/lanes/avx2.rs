@@ -108,6 +108,14 @@ unsafe impl Lanes for Avx2 {
         unsafe { _mm256_max_epi32(a, b) }
     }
     #[inline(always)]
+    fn imin(a: __m256i, b: __m256i) -> __m256i {
+        unsafe { _mm256_min_epi32(a, b) }
+    }
+    #[inline(always)]
+    fn isub(a: __m256i, b: __m256i) -> __m256i {
+        unsafe { _mm256_sub_epi32(a, b) }
+    }
+    #[inline(always)]
     fn shl(a: __m256i, n: u32) -> __m256i {
         unsafe { _mm256_sllv_epi32(a, _mm256_set1_epi32(n as i32)) }
     }
@@ -318,4 +326,27 @@ pub(super) unsafe fn segments(
 pub(super) unsafe fn codes_ahead(ctx: &LeapContext, line: &RayLine, k: i32, out: &mut [i32; AHEAD]) {
     // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
     unsafe { codes_ahead_lanes::<Avx2>(ctx, line, k, out) };
+}
+
+/// [`super::cast_packets`], in two vectors.
+///
+/// # Safety
+/// The CPU has the instruction set; as [`super::packet::cast_lanes`].
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+pub(super) unsafe fn cast_packets(
+    ctx: &LaneContext,
+    leap: &LeapContext,
+    pc: &super::PacketContext,
+    rays: &[super::PacketRay],
+    queue: (&[super::Entry], &mut Vec<super::Entry>, &mut Vec<super::Entry>),
+    results: &mut [super::Accum],
+    counts: &mut super::PacketCounts,
+    st: (&mut super::PacketLanes, &mut u32),
+    out: &mut Evaluated,
+) {
+    // SAFETY: the instruction set is enabled here; the caller vouches for the rest.
+    unsafe {
+        super::packet::cast_lanes::<super::pair::Pair<Avx2>>(ctx, leap, pc, rays, queue, results, counts, st, out)
+    };
 }

@@ -103,6 +103,14 @@ unsafe impl Lanes for Avx512 {
         unsafe { _mm512_max_epi32(a, b) }
     }
     #[inline(always)]
+    fn imin(a: __m512i, b: __m512i) -> __m512i {
+        unsafe { _mm512_min_epi32(a, b) }
+    }
+    #[inline(always)]
+    fn isub(a: __m512i, b: __m512i) -> __m512i {
+        unsafe { _mm512_sub_epi32(a, b) }
+    }
+    #[inline(always)]
     fn shl(a: __m512i, n: u32) -> __m512i {
         unsafe { _mm512_sllv_epi32(a, _mm512_set1_epi32(n as i32)) }
     }
@@ -274,4 +282,27 @@ pub(super) unsafe fn segments(
 pub(super) unsafe fn codes_ahead(ctx: &LeapContext, line: &RayLine, k: i32, out: &mut [i32; AHEAD]) {
     // SAFETY: the instruction set is enabled here; the caller vouches for `ctx`.
     unsafe { codes_ahead_lanes::<Avx512>(ctx, line, k, out) };
+}
+
+/// [`super::cast_packets`], in two vectors.
+///
+/// # Safety
+/// The CPU has the instruction set; as [`super::packet::cast_lanes`].
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+pub(super) unsafe fn cast_packets(
+    ctx: &LaneContext,
+    leap: &LeapContext,
+    pc: &super::PacketContext,
+    rays: &[super::PacketRay],
+    queue: (&[super::Entry], &mut Vec<super::Entry>, &mut Vec<super::Entry>),
+    results: &mut [super::Accum],
+    counts: &mut super::PacketCounts,
+    st: (&mut super::PacketLanes, &mut u32),
+    out: &mut Evaluated,
+) {
+    // SAFETY: the instruction set is enabled here; the caller vouches for the rest.
+    unsafe {
+        super::packet::cast_lanes::<super::pair::Pair<Avx512>>(ctx, leap, pc, rays, queue, results, counts, st, out)
+    };
 }

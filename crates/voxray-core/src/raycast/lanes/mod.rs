@@ -13,8 +13,11 @@
 mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
+mod packet;
 #[cfg(target_arch = "x86_64")]
 mod pair;
+
+pub(crate) use packet::{Accum, Entry, PacketContext, PacketCounts, PacketLanes, PacketRay};
 
 use serde::{Deserialize, Serialize};
 
@@ -321,6 +324,8 @@ pub(crate) struct LaneContext<'a> {
     /// large for those byte offsets to fit 32 bits (the kernel then fills the colour in after the
     /// lanes).
     pub rgb: Option<&'a [u8]>,
+    /// Whether `lights` holds a point light (the lanes then need their scene positions).
+    pub point_lights: bool,
 }
 
 impl LaneContext<'_> {
@@ -346,6 +351,43 @@ pub(crate) fn evaluate(simd: Simd, ctx: &LaneContext, batch: &Batch, out: &mut E
         Simd::Avx512 => {
             // SAFETY: as above.
             unsafe { avx512::evaluate(ctx, batch, out) };
+            true
+        }
+        _ => false,
+    }
+}
+
+/// Casts `rays` with `simd` (a resolved, available, non-scalar path) in packets of rays, one a
+/// lane ([`packet`]), into `results`. Returns false, casting nothing, when the path is not compiled
+/// in.
+///
+/// # Safety
+/// As [`packet::cast_lanes`].
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn cast_packets(
+    simd: Simd,
+    ctx: &LaneContext,
+    leap: &LeapContext,
+    pc: &PacketContext,
+    rays: &[PacketRay],
+    queue: (&[Entry], &mut Vec<Entry>, &mut Vec<Entry>),
+    results: &mut [Accum],
+    counts: &mut PacketCounts,
+    st: (&mut PacketLanes, &mut u32),
+    out: &mut Evaluated,
+) -> bool {
+    match simd {
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2 => {
+            // SAFETY: `simd` was resolved against the running CPU's features; the caller vouches
+            // for the rest.
+            unsafe { avx2::cast_packets(ctx, leap, pc, rays, queue, results, counts, st, out) };
+            true
+        }
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => {
+            // SAFETY: as above.
+            unsafe { avx512::cast_packets(ctx, leap, pc, rays, queue, results, counts, st, out) };
             true
         }
         _ => false,
@@ -556,6 +598,8 @@ pub(crate) unsafe trait Lanes {
     fn iand(a: Self::I, b: Self::I) -> Self::I;
     fn ior(a: Self::I, b: Self::I) -> Self::I;
     fn imax(a: Self::I, b: Self::I) -> Self::I;
+    fn imin(a: Self::I, b: Self::I) -> Self::I;
+    fn isub(a: Self::I, b: Self::I) -> Self::I;
     /// Shifts left by `n` bits.
     fn shl(a: Self::I, n: u32) -> Self::I;
     /// Shifts right by `n` bits, arithmetically.
@@ -620,6 +664,22 @@ impl Default for LeapLanes {
             along: [[0.0; WALKERS]; 3],
             down: [[0; WALKERS]; 3],
             code: [0; WALKERS],
+        }
+    }
+}
+
+impl LeapLanes {
+    /// Puts a ray into lane `g`: at sample `k`, its last one `k1`, on `line`, with its walker's
+    /// samples per voxel `along` each axis and the axes it goes `down`.
+    #[inline]
+    pub fn set(&mut self, g: usize, (k, k1): (i32, i32), line: &RayLine, along: [f32; 3], down: [bool; 3]) {
+        self.k[g] = k;
+        self.k1[g] = k1;
+        for a in 0..3 {
+            self.o[a][g] = line.o[a];
+            self.d[a][g] = line.d[a];
+            self.along[a][g] = along[a];
+            self.down[a][g] = -(down[a] as i32);
         }
     }
 }
@@ -1019,11 +1079,47 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     at: usize,
     out: &mut Evaluated,
 ) {
+    // Towards the eye: each line's −d_scene.
+    let ([a, b], s) = (&batch.lines, batch.split);
+    let points = Points::<L> {
+        // Lanes holding a sample of the batch.
+        active: L::from_bits((batch.active >> at) & low_lanes(L::N)),
+        index: batch_positions::<L>(batch, at, false),
+        view: [
+            L::neg(by_ray::<L>(s, at, a.d_scene.x, b.d_scene.x)),
+            L::neg(by_ray::<L>(s, at, a.d_scene.y, b.d_scene.y)),
+            L::neg(by_ray::<L>(s, at, a.d_scene.z, b.d_scene.z)),
+        ],
+        scene: if ctx.point_lights { Some(batch_positions::<L>(batch, at, true)) } else { None },
+    };
+    // SAFETY: the caller's contract.
+    unsafe { evaluate_points::<L, SHADE>(ctx, &points, out, at) }
+}
+
+/// Where lanes sample: the lanes holding a point, each one's index-space position, its view
+/// vector (towards the eye) and, where the lights include a point light, its scene position.
+pub(crate) struct Points<L: Lanes> {
+    pub active: L::M,
+    pub index: [L::F; 3],
+    pub view: [L::F; 3],
+    pub scene: Option<[L::F; 3]>,
+}
+
+/// Evaluates the lanes of `points` into lanes `at .. at + L::N` of `out`: opacity, and where it is
+/// non-zero the gradient, Phong shading and material colour, as the scalar sampler and shader do.
+///
+/// # Safety
+/// As [`evaluate_lanes`].
+#[inline(always)]
+pub(crate) unsafe fn evaluate_points<L: Lanes, const SHADE: bool>(
+    ctx: &LaneContext,
+    points: &Points<L>,
+    out: &mut Evaluated,
+    at: usize,
+) {
     let v = ctx.opacity;
     let zero = L::splat(0.0);
-    // Lanes holding a sample of the batch.
-    let active = L::from_bits((batch.active >> at) & low_lanes(L::N));
-    let position = batch_positions::<L>(batch, at, false);
+    let (active, position) = (points.active, points.index);
     // SAFETY: the caller's contract.
     let cell = unsafe { trilinear::<L>(ctx, position, active) };
     let Trilinear { i, f, base, rows, dx, corners: [c00, c10, c01, c11], raw } = cell;
@@ -1152,15 +1248,7 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     let ambient = L::splat(ctx.ka);
     let mut diffuse = [ambient; 3];
     let mut specular = [zero; 3];
-    // Towards the eye: each line's −d_scene.
-    let ([a, b], s) = (&batch.lines, batch.split);
-    let view = [
-        L::neg(by_ray::<L>(s, at, a.d_scene.x, b.d_scene.x)),
-        L::neg(by_ray::<L>(s, at, a.d_scene.y, b.d_scene.y)),
-        L::neg(by_ray::<L>(s, at, a.d_scene.z, b.d_scene.z)),
-    ];
-    // The samples' scene positions, for point lights: computed at the first one.
-    let mut scene_pos: Option<[L::F; 3]> = None;
+    let view = points.view;
     for light in ctx.lights {
         let (to_light, intensity) = match *light {
             KernelLight::Directional { towards, color } => (
@@ -1168,15 +1256,7 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
                 [L::splat(color.x), L::splat(color.y), L::splat(color.z)],
             ),
             KernelLight::Point { position, color, ref_dist2 } => {
-                // Written out: a closure (`get_or_insert_with`) is not inlined into the caller.
-                let pos = match scene_pos {
-                    Some(pos) => pos,
-                    None => {
-                        let pos = batch_positions::<L>(batch, at, true);
-                        scene_pos = Some(pos);
-                        pos
-                    }
-                };
+                let pos = points.scene.unwrap_or([zero; 3]);
                 let d = [
                     L::sub(L::splat(position.x), pos[0]),
                     L::sub(L::splat(position.y), pos[1]),

@@ -132,6 +132,14 @@ unsafe impl<L: Lanes> Lanes for Pair<L> {
         zip(a, b, L::imax)
     }
     #[inline(always)]
+    fn imin(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, L::imin)
+    }
+    #[inline(always)]
+    fn isub(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, L::isub)
+    }
+    #[inline(always)]
     fn shl(a: Self::I, n: u32) -> Self::I {
         [L::shl(a[0], n), L::shl(a[1], n)]
     }
