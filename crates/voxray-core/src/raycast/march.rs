@@ -1100,7 +1100,7 @@ impl<'a> Kernel<'a> {
     }
 
     /// The packets' settings, where this kernel casts rays in packets ([`lanes::cast_packets`]):
-    /// method `old` on a lane path that weighs its samples and colours by opacity.
+    /// methods `old` and `new` on a lane path that weighs its samples and colours them.
     fn packet_context(&self) -> Option<PacketContext> {
         let half = self.weigh?;
         let ctx = self.lanes.as_ref()?;
@@ -1115,6 +1115,8 @@ impl<'a> Kernel<'a> {
                 opaque_below: OPAQUE_BELOW,
                 scene: ctx.point_lights,
                 segments_from: self.segments_from.map_or(0, |n| n.max(2) as i32),
+                segment_lanes: self.segments == SegmentMode::Loop,
+                tint: ctx.tint,
             })
     }
 
@@ -1123,9 +1125,10 @@ impl<'a> Kernel<'a> {
         self.packet_context().is_some()
     }
 
-    /// Casts `rays` (a band's, in order) in packets of rays, one a lane ([`lanes::cast_packets`]),
-    /// into `pixels`: the scalar path's pixels and statistics. A ray whose walk the lanes cannot
-    /// take is cast by [`Kernel::cast_one`]'s loop.
+    /// Casts `rays` (a band's groups that leap by `leap_codes`, in order) in packets of rays, one a
+    /// lane ([`lanes::cast_packets`]), into `pixels`: the scalar path's pixels and statistics but
+    /// for the fetches. A ray whose walk the lanes cannot take (or whose coherent segments are
+    /// integrated in closed form, from its first) is cast by [`Kernel::cast_one`]'s loop.
     pub(crate) fn cast_packet(
         &self,
         rays: &[Ray],
@@ -1250,8 +1253,9 @@ impl<'a> Kernel<'a> {
             }
         }
         stats.samples += counts.samples;
-        stats.composited += counts.samples;
-        stats.evaluated += counts.samples;
+        stats.composited += counts.composited;
+        stats.segments += counts.segments;
+        stats.evaluated += counts.evaluated;
         stats.shaded += counts.shaded;
         stats.fetches += counts.fetches;
         stats.terminated += counts.terminated;

@@ -84,6 +84,10 @@ unsafe impl Lanes for Avx2 {
         unsafe { _mm256_andnot_ps(b, a) }
     }
     #[inline(always)]
+    fn or(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_or_ps(a, b) }
+    }
+    #[inline(always)]
     fn bits(m: __m256) -> u32 {
         (unsafe { _mm256_movemask_ps(m) }) as u32
     }

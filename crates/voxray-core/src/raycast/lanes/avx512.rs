@@ -83,6 +83,10 @@ unsafe impl Lanes for Avx512 {
         a & !b
     }
     #[inline(always)]
+    fn or(a: __mmask16, b: __mmask16) -> __mmask16 {
+        a | b
+    }
+    #[inline(always)]
     fn bits(m: __mmask16) -> u32 {
         m as u32
     }

@@ -586,6 +586,7 @@ pub(crate) unsafe trait Lanes {
     fn select(m: Self::M, t: Self::F, f: Self::F) -> Self::F;
     fn and(a: Self::M, b: Self::M) -> Self::M;
     fn and_not(a: Self::M, b: Self::M) -> Self::M;
+    fn or(a: Self::M, b: Self::M) -> Self::M;
     fn bits(m: Self::M) -> u32;
     /// The mask with lane `i` set where bit `i` is.
     fn from_bits(bits: u32) -> Self::M;

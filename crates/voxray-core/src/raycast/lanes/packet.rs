@@ -1,13 +1,17 @@
-//! Rays in lanes: a packet of rays, one in each lane, each pass taking one sample of every ray in
+//! Rays in lanes: a packet of rays, one in each lane, each round taking one sample of every ray in
 //! material, so that compositing runs in the lanes too (the rays' recurrences side by side, where a
-//! batch of one ray's samples composites them in turn). Method `old`: each lane walks its ray as
-//! the scalar walker does (the same codes, leaps and dense runs, in the same `f32` and integer
-//! operations), samples as the scalar sampler does and composites as `Kernel::composite` does, so
-//! a lane's pixel is bit-identical to the scalar path's; a lane whose ray is finished (past its
-//! last sample, or terminated early) takes the next ray of the band.
+//! batch of one ray's samples composites them in turn). Methods `old` and `new`: each lane walks
+//! its ray as the scalar walker does (the same codes, leaps, dense runs and coherent segments, in
+//! the same `f32` and integer operations), samples as the scalar sampler does and composites as
+//! `Kernel::composite` and `Kernel::composite_segment` do, so a lane's pixel is bit-identical to
+//! the scalar path's. A segment takes a round for its start (none where the last segment ended
+//! there) and one for its end, whose round composites its sub-samples. A lane whose ray is finished
+//! (past its last sample, or terminated early) or parked (in a gap of empty cells, for the walker
+//! lanes) takes the next ray waiting.
 
 use super::{
-    Evaluated, LaneContext, Lanes, LeapContext, Points, RayLine, WIDE, cell_codes, evaluate_points, weigh_lanes,
+    Evaluated, LaneContext, Lanes, LeapContext, Points, RayLine, WIDE, cell_codes, corrected, evaluate_points,
+    mean_or_lit, weigh_lanes,
 };
 use crate::accel::intervals::LEAP_MARGIN;
 
@@ -44,6 +48,11 @@ pub(crate) struct PacketContext {
     pub scene: bool,
     /// Method `new`: the fewest samples a coherent segment spans (0: method `old`, no segments).
     pub segments_from: i32,
+    /// Whether the lanes composite coherent segments (sub-sample by sub-sample, colour by opacity
+    /// `tint` (semi, opaque − semi) or else interpolated between the ends); a ray is handed to the
+    /// scalar loop at its first segment otherwise (segments integrated in closed form).
+    pub segment_lanes: bool,
+    pub tint: Option<([f32; 3], [f32; 3])>,
 }
 
 /// A finished ray: its accumulated colour and transparency.
@@ -69,6 +78,9 @@ pub(crate) struct PacketCounts {
     pub shaded: u64,
     pub fetches: u64,
     pub terminated: u64,
+    pub segments: u64,
+    pub composited: u64,
+    pub evaluated: u64,
 }
 
 /// The lanes' rays, one a lane.
@@ -88,6 +100,14 @@ pub(crate) struct PacketLanes {
     /// Colour and transparency.
     acc: [[f32; PACKET]; 4],
     ray: [usize; PACKET],
+    /// What a lane samples at `k`: 0 an ordinary sample (or nothing, walking), 1 a coherent
+    /// segment's start (the segment ends at `run_end`), 2 its end (it starts at `seg_start`).
+    mode: [i32; PACKET],
+    seg_start: [i32; PACKET],
+    /// The far end of the last segment, `buf_k` (−1: none): opacity, diffuse, specular and
+    /// colour; while a segment is planned from its start, that start's.
+    buf_k: [i32; PACKET],
+    end: [[f32; PACKET]; 10],
 }
 
 impl Default for PacketLanes {
@@ -106,6 +126,10 @@ impl Default for PacketLanes {
             margin: [0; PACKET],
             acc: [[0.0; PACKET]; 4],
             ray: [0; PACKET],
+            mode: [0; PACKET],
+            seg_start: [0; PACKET],
+            buf_k: [-1; PACKET],
+            end: [[0.0; PACKET]; 10],
         }
     }
 }
@@ -132,6 +156,8 @@ impl PacketLanes {
         self.per_voxel[l] = ray.per_voxel;
         self.margin[l] = ray.margin;
         self.ray[l] = e.ray as usize;
+        self.mode[l] = 0;
+        self.buf_k[l] = -1;
     }
 
     /// Lane `l`'s ray as an entry, from its `k`.
@@ -173,7 +199,7 @@ pub(crate) unsafe fn cast_lanes<L: Lanes>(
     debug_assert!(L::N <= PACKET && results.len() == rays.len());
     let all = if L::N >= 32 { u32::MAX } else { (1u32 << L::N) - 1 };
     let (zero, one) = (L::splat(0.0), L::splat(1.0));
-    let ione = L::isplat(1);
+    let (izero, ione) = (L::isplat(0), L::isplat(1));
     let run = L::isplat(pc.run - 1);
     let mut next = 0usize;
     loop {
@@ -203,10 +229,15 @@ pub(crate) unsafe fn cast_lanes<L: Lanes>(
         let fetch = L::and_not(L::and(lanes, L::ilt(run_end, L::iadd(k, L::isplat(2)))), L::ilt(k1, run_end));
         // SAFETY: the caller pads the codes.
         let (c, [p, cell]) = unsafe { cell_codes::<L>(leap, &o, &d, run_end, fetch) };
-        let ready = L::and(lanes, L::ilt(k, run_end));
+        let mode = L::iload(&st.mode, 0);
+        let seg0 = L::and(lanes, L::and_not(L::ilt(izero, mode), L::ilt(ione, mode)));
+        let seg1 = L::and(lanes, L::ilt(ione, mode));
+        let ordinary = L::and_not(L::and_not(lanes, seg0), seg1);
+        let ready = L::and(ordinary, L::ilt(k, run_end));
+        let evaluated = L::or(L::or(ready, seg0), seg1);
         let mut finished = 0u32;
         let mut terminated = 0u32;
-        if L::bits(ready) != 0 {
+        if L::bits(evaluated) != 0 {
             let t = L::mul(L::to_float(k), L::splat(leap.step));
             let index = [L::add(o[0], L::mul(d[0], t)), L::add(o[1], L::mul(d[1], t)), L::add(o[2], L::mul(d[2], t))];
             let ds = [L::load(&st.d_scene[0], 0), L::load(&st.d_scene[1], 0), L::load(&st.d_scene[2], 0)];
@@ -221,14 +252,24 @@ pub(crate) unsafe fn cast_lanes<L: Lanes>(
                 None
             };
             let points =
-                Points::<L> { active: ready, index, view: [L::neg(ds[0]), L::neg(ds[1]), L::neg(ds[2])], scene };
+                Points::<L> { active: evaluated, index, view: [L::neg(ds[0]), L::neg(ds[1]), L::neg(ds[2])], scene };
             // SAFETY: the caller's contract.
             unsafe {
                 evaluate_points::<L, true>(ctx, &points, out, 0);
                 weigh_lanes::<L>(pc.half, out, 0);
             }
+            let alpha = L::load(&out.alpha, 0);
+            let shaded_lanes = L::and(evaluated, L::gt(alpha, zero));
+            // The first sample of a run right after a segment is that segment's end, buffered:
+            // composited, not taken again.
+            let buffered = L::and(ready, ieq::<L>(k, L::iload(&st.buf_k, 0)));
+            let taken = L::and_not(evaluated, buffered);
+            counts.samples += L::bits(taken).count_ones() as u64;
+            counts.evaluated += L::bits(evaluated).count_ones() as u64;
+            counts.shaded += L::bits(L::and_not(shaded_lanes, buffered)).count_ones() as u64;
+            counts.composited += L::bits(ready).count_ones() as u64;
             // `Accumulator::add_shaded` in the lanes of lit samples.
-            let lit = L::and(ready, L::gt(L::load(&out.alpha, 0), zero));
+            let lit = L::and(ready, L::gt(alpha, zero));
             let a = L::load(&out.weight, 0);
             let tr = L::load(&st.acc[3], 0);
             let w = L::mul(tr, a);
@@ -247,22 +288,57 @@ pub(crate) unsafe fn cast_lanes<L: Lanes>(
             let past = L::and(ready, L::ilt(k1, k));
             terminated = L::bits(term);
             finished = terminated | L::bits(past);
-            counts.samples += L::bits(ready).count_ones() as u64;
-            counts.shaded += L::bits(lit).count_ones() as u64;
+            // A segment's start: kept, and its end is sampled next.
+            if L::bits(seg0) != 0 {
+                keep_end::<L>(st, seg0, out);
+                k = L::iselect(seg0, run_end, k);
+            }
+            // A segment's end: its sub-samples composited, the end buffered for what follows.
+            if L::bits(seg1) != 0 {
+                // SAFETY: the instruction set is the caller's.
+                let ended =
+                    unsafe { composite_segments::<L>(st, pc, seg1, L::isub(k, L::iload(&st.seg_start, 0)), out) };
+                counts.segments += L::bits(seg1).count_ones() as u64;
+                counts.composited += ended.1;
+                terminated |= ended.0;
+                finished |= ended.0;
+                keep_end::<L>(st, seg1, out);
+                L::istore(L::iselect(seg1, k, L::iload(&st.buf_k, 0)), &mut st.buf_k, 0);
+            }
+            let next = L::iselect(seg0, L::isplat(2), L::iselect(seg1, izero, mode));
+            L::istore(next, &mut st.mode, 0);
             counts.terminated += terminated.count_ones() as u64;
         }
         // The codes read above, for the lanes still going: `Walker::interval` at `run_end`.
         let fetch = L::and_not(fetch, L::from_bits(terminated));
         counts.fetches += L::bits(fetch).count_ones() as u64;
         // SAFETY: the instruction set is the caller's.
-        let (k, run_end, walking, past, coherent) =
+        let Step { mut k, mut run_end, walking, past, coherent, n } =
             unsafe { interval::<L>(st, fetch, c, p, cell, k, run_end, k1, run, pc.segments_from) };
         finished |= past;
         // Lanes that walked into this round and leapt again are in a gap of empty cells: parked,
-        // for the walker lanes to take them across it together. A coherent segment goes to the
-        // scalar loop with the rest of its ray (which reads its code again).
-        let park = L::bits(L::and_not(walking, ready)) & !finished;
-        counts.fetches -= coherent.count_ones() as u64;
+        // for the walker lanes to take them across it together.
+        let park = L::bits(L::and_not(walking, evaluated)) & !finished;
+        let mut coherent_bits = L::bits(coherent);
+        if pc.segment_lanes {
+            // A coherent segment from `run_end`: its start sampled next round, or taken from the
+            // buffer where the last segment ended there, and its end the round after.
+            if coherent_bits != 0 {
+                let from_buffer = L::and(coherent, ieq::<L>(run_end, L::iload(&st.buf_k, 0)));
+                L::istore(L::iselect(coherent, run_end, L::iload(&st.seg_start, 0)), &mut st.seg_start, 0);
+                let end = L::iadd(run_end, n);
+                k = L::iselect(from_buffer, end, k);
+                run_end = L::iselect(coherent, end, run_end);
+                let mode = L::iload(&st.mode, 0);
+                let mode = L::iselect(coherent, L::iselect(from_buffer, L::isplat(2), ione), mode);
+                L::istore(mode, &mut st.mode, 0);
+            }
+            coherent_bits = 0;
+        } else {
+            // The scalar loop takes the rest of the ray (and reads the segment's code again).
+            counts.fetches -= coherent_bits.count_ones() as u64;
+        }
+        let coherent = coherent_bits;
         L::istore(k, &mut st.k, 0);
         L::istore(run_end, &mut st.run_end, 0);
         *live &= !(finished | park | coherent);
@@ -289,9 +365,9 @@ pub(crate) unsafe fn cast_lanes<L: Lanes>(
 
 /// `Walker::interval` at `run_end` in the lanes of `fetch`, from the codes `c` of the cells there
 /// (at the clamped positions `p`, in cells `cell`): an empty voxel at distance ≥ 1 (codes 1 ..=
-/// 127) is a leap (`Walker::leap`, as `leap_lanes` takes it), which moves the lane on; anything
-/// else is a dense run from there. Returns the lanes' `k` and `run_end`, the lanes that leapt and
-/// are still inside their ray, and (as bits) those whose leap took them past their last sample.
+/// 127) is a leap (`Walker::leap`, as `leap_lanes` takes it), which moves the lane on; with
+/// `shortest` (method `new`) a coherent segment of at least that many samples, which the caller
+/// plans; anything else is a dense run from there.
 ///
 /// # Safety
 /// Runs with `L`'s instruction set.
@@ -308,7 +384,7 @@ unsafe fn interval<L: Lanes>(
     k1: L::I,
     run: L::I,
     shortest: i32,
-) -> (L::I, L::I, L::M, u32, u32) {
+) -> Step<L> {
     let (izero, ione, one) = (L::isplat(0), L::isplat(1), L::splat(1.0));
     let empty = L::and(fetch, L::and(L::ilt(izero, c), L::ilt(c, L::isplat(128))));
     // Written out: closures are not inlined.
@@ -331,18 +407,145 @@ unsafe fn interval<L: Lanes>(
         crate::accel::intervals::FIXED,
     );
     let left = L::isub(k1, run_end);
-    let (jr, coherent) = if shortest > 0 {
+    let (jr, coherent, n) = if shortest > 0 {
         // Method `new`: a coherent segment of `(d·per_voxel) >> FIXED` samples, trimmed at the
         // last one, where it spans at least `shortest`; the minimum run otherwise.
         let n = L::imin(L::sar(L::imul(dn, L::iload(&st.per_voxel, 0)), crate::accel::intervals::FIXED), left);
-        (run, L::and_not(L::and(fetch, long), L::ilt(n, L::isplat(shortest))))
+        (run, L::and_not(L::and(fetch, long), L::ilt(n, L::isplat(shortest))), n)
     } else {
-        (L::iselect(long, L::imax(by_distance, run), run), L::and(fetch, L::gt(one, one)))
+        (L::iselect(long, L::imax(by_distance, run), run), L::and(fetch, L::gt(one, one)), izero)
     };
     let jr = L::imax(L::imin(jr, left), izero);
     let runs = L::and_not(L::and_not(fetch, empty), coherent);
     let k = L::iselect(empty, leapt, k);
     let run_end = L::iselect(runs, L::iadd(run_end, L::iadd(jr, ione)), L::iselect(empty, leapt, run_end));
     let past = L::and(empty, L::ilt(k1, k));
-    (k, run_end, L::and_not(empty, past), L::bits(past), L::bits(coherent))
+    Step { k, run_end, walking: L::and_not(empty, past), past: L::bits(past), coherent, n }
+}
+
+/// Where [`interval`] leaves the lanes.
+struct Step<L: Lanes> {
+    k: L::I,
+    run_end: L::I,
+    /// The lanes that leapt and are still inside their ray.
+    walking: L::M,
+    /// Those whose leap took them past their last sample, as bits.
+    past: u32,
+    /// The lanes at a coherent segment, and its sub-samples.
+    coherent: L::M,
+    n: L::I,
+}
+
+/// `a = b` in every lane.
+#[inline(always)]
+fn ieq<L: Lanes>(a: L::I, b: L::I) -> L::M {
+    L::and_not(L::and_not(L::from_bits(u32::MAX), L::ilt(a, b)), L::ilt(b, a))
+}
+
+/// Keeps the lanes of `m` of `out` (opacity, diffuse, specular, colour) as their segment ends.
+#[inline(always)]
+fn keep_end<L: Lanes>(st: &mut PacketLanes, m: L::M, out: &Evaluated) {
+    let from: [&[f32; WIDE]; 10] = [
+        &out.alpha,
+        &out.diffuse[0],
+        &out.diffuse[1],
+        &out.diffuse[2],
+        &out.specular[0],
+        &out.specular[1],
+        &out.specular[2],
+        &out.color[0],
+        &out.color[1],
+        &out.color[2],
+    ];
+    for (i, v) in from.iter().enumerate() {
+        let kept = L::load(&st.end[i], 0);
+        L::store(L::select(m, L::load(*v, 0), kept), &mut st.end[i], 0);
+    }
+}
+
+/// `Kernel::composite_segment` (sub-sample by sub-sample) in the lanes of `m`: the segment of `n`
+/// sub-samples from the kept start (`st.end`) to the end just evaluated (`out`), opacity
+/// interpolated linearly, shading the ends' mean where both are lit (else the lit one's), colour
+/// by opacity or interpolated; each lit sub-sample composited as `Kernel::composite` does. Returns
+/// the lanes terminated (as bits) and the sub-samples composited.
+///
+/// # Safety
+/// Runs with `L`'s instruction set.
+#[inline(always)]
+unsafe fn composite_segments<L: Lanes>(
+    st: &mut PacketLanes,
+    pc: &PacketContext,
+    m: L::M,
+    n: L::I,
+    out: &Evaluated,
+) -> (u32, u64) {
+    let (zero, one) = (L::splat(0.0), L::splat(1.0));
+    let (a0, a1) = (L::load(&st.end[0], 0), L::load(&out.alpha, 0));
+    let (lit0, lit1) = (L::gt(a0, zero), L::gt(a1, zero));
+    let both = L::and(lit0, lit1);
+    let only0 = L::and_not(lit0, lit1);
+    // Segments with no lit end add nothing.
+    let mut going = L::and(m, L::or(lit0, lit1));
+    let mut d = [zero; 3];
+    let mut sp = [zero; 3];
+    let mut c0 = [zero; 3];
+    let mut c1 = [zero; 3];
+    for c in 0..3 {
+        d[c] = mean_or_lit::<L>(both, only0, L::load(&st.end[1 + c], 0), L::load(&out.diffuse[c], 0));
+        sp[c] = mean_or_lit::<L>(both, only0, L::load(&st.end[4 + c], 0), L::load(&out.specular[c], 0));
+        c0[c] = L::load(&st.end[7 + c], 0);
+        c1[c] = L::load(&out.color[c], 0);
+    }
+    let inv = L::div(one, L::to_float(L::iselect(m, n, L::isplat(1))));
+    let rise = L::sub(a1, a0);
+    let mut most = 0;
+    let mut ns = [0i32; PACKET];
+    L::istore(n, &mut ns, 0);
+    let mut left = L::bits(m);
+    while left != 0 {
+        let l = left.trailing_zeros() as usize;
+        left &= left - 1;
+        most = most.max(ns[l]);
+    }
+    let mut tr = L::load(&st.acc[3], 0);
+    let mut acc = [L::load(&st.acc[0], 0), L::load(&st.acc[1], 0), L::load(&st.acc[2], 0)];
+    let mut terminated = 0u32;
+    for j in 0..most {
+        going = L::and(going, L::ilt(L::isplat(j), n));
+        if L::bits(going) == 0 {
+            break;
+        }
+        let f = L::mul(L::splat(j as f32), inv);
+        let alpha = L::add(a0, L::mul(rise, f));
+        let lit = L::and(going, L::gt(alpha, zero));
+        let a = corrected::<L>(pc.half, alpha);
+        let w = L::mul(tr, a);
+        for c in 0..3 {
+            let material = match pc.tint {
+                Some((semi, span)) => L::add(L::splat(semi[c]), L::mul(L::splat(span[c]), alpha)),
+                // `Vec3::lerp`: `c0·(1 − f) + c1·f`.
+                None => L::add(L::mul(c0[c], L::sub(one, f)), L::mul(c1[c], f)),
+            };
+            let shaded = L::add(L::mul(d[c], material), sp[c]);
+            acc[c] = L::select(lit, L::add(acc[c], L::mul(shaded, w)), acc[c]);
+        }
+        let att = L::mul(tr, L::sub(one, a));
+        let att = L::select(L::gt(L::splat(pc.opaque_below), att), zero, att);
+        tr = L::select(lit, att, tr);
+        let term = L::and_not(lit, L::gt(L::splat(pc.termination), L::sub(one, tr)));
+        terminated |= L::bits(term);
+        going = L::and_not(going, term);
+    }
+    for (c, v) in acc.into_iter().chain([tr]).enumerate() {
+        L::store(v, &mut st.acc[c], 0);
+    }
+    // The scalar loop counts a segment's sub-samples whole, terminated or not.
+    let mut subs = 0u64;
+    let mut left = L::bits(m);
+    while left != 0 {
+        let l = left.trailing_zeros() as usize;
+        left &= left - 1;
+        subs += ns[l] as u64;
+    }
+    (terminated, subs)
 }

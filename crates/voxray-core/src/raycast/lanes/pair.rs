@@ -89,6 +89,10 @@ unsafe impl<L: Lanes> Lanes for Pair<L> {
         zip(a, b, L::and_not)
     }
     #[inline(always)]
+    fn or(a: Self::M, b: Self::M) -> Self::M {
+        zip(a, b, L::or)
+    }
+    #[inline(always)]
     fn bits(m: Self::M) -> u32 {
         L::bits(m[0]) | L::bits(m[1]) << L::N
     }
