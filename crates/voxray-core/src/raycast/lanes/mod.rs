@@ -770,16 +770,8 @@ pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
             let (c, [p, cell]) = unsafe { cell_codes::<L>(ctx, &o[v], &d[v], k[v], live[v]) };
             // An empty voxel at distance ≥ 1: codes 1 ..= 127.
             let empty = L::and(L::ilt(L::isplat(0), c), L::ilt(c, L::isplat(128)));
-            // `Walker::leap`: j = max(min over the axes of d·along − (f + margin)·along, 0), f the
-            // position's fraction in its cell the way the ray goes; next k = k + j + 1.
-            // Written out: a closure is not inlined into the `#[target_feature]` caller.
-            let dist = L::to_float(c);
-            let mut room = [dist; 3];
-            for a in 0..3 {
-                let f = L::select(down[v][a], L::sub(L::add(cell[a], L::splat(1.0)), p[a]), L::sub(p[a], cell[a]));
-                room[a] = L::sub(L::mul(dist, along[v][a]), L::mul(L::add(f, L::splat(LEAP_MARGIN)), along[v][a]));
-            }
-            let j = L::imax(L::to_int(L::min(L::min(room[0], room[1]), room[2])), L::isplat(0));
+            // Next k = k + j + 1.
+            let j = leap_samples::<L>(c, &p, &cell, &along[v], &down[v]);
             stopped[v] = L::bits(L::and_not(live[v], empty));
             live[v] = L::and(live[v], empty);
             k[v] = L::iselect(live[v], L::iadd(k[v], L::iadd(j, one)), k[v]);
@@ -832,6 +824,23 @@ pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
     for v in 0..V {
         L::istore(k[v], &mut lanes.k, first[v]);
     }
+}
+
+/// `Walker::leap` in the lanes: how many samples after the one at the clamped position `p` (in
+/// cells `cell`), whose code `c` is an empty distance, lie in empty cells at least: `max(min over
+/// the axes of d·along − (f + margin)·along, 0)`, `f` the position's fraction in its cell the way
+/// the ray goes (`along`: samples per voxel, `down`: the axes it goes down), in the scalar
+/// walker's `f32` operations. Written out: a closure is not inlined into the
+/// `#[target_feature]` caller.
+#[inline(always)]
+fn leap_samples<L: Lanes>(c: L::I, p: &[L::F; 3], cell: &[L::F; 3], along: &[L::F; 3], down: &[L::M; 3]) -> L::I {
+    let dist = L::to_float(c);
+    let mut room = [dist; 3];
+    for a in 0..3 {
+        let f = L::select(down[a], L::sub(L::add(cell[a], L::splat(1.0)), p[a]), L::sub(p[a], cell[a]));
+        room[a] = L::sub(L::mul(dist, along[a]), L::mul(L::add(f, L::splat(LEAP_MARGIN)), along[a]));
+    }
+    L::imax(L::to_int(L::min(L::min(room[0], room[1]), room[2])), L::isplat(0))
 }
 
 /// The codes of the cells holding samples `k` of the lines `(o, d)`, in the lanes of `live` (the

@@ -11,9 +11,8 @@
 
 use super::{
     Evaluated, LaneContext, Lanes, LeapContext, Points, RayLine, WIDE, cell_codes, corrected, evaluate_points,
-    mean_or_lit, weigh_lanes,
+    leap_samples, mean_or_lit, weigh_lanes,
 };
-use crate::accel::intervals::LEAP_MARGIN;
 
 /// Most rays a packet holds: two AVX-512 vectors.
 pub(crate) const PACKET: usize = WIDE;
@@ -387,16 +386,13 @@ unsafe fn interval<L: Lanes>(
 ) -> Step<L> {
     let (izero, ione, one) = (L::isplat(0), L::isplat(1), L::splat(1.0));
     let empty = L::and(fetch, L::and(L::ilt(izero, c), L::ilt(c, L::isplat(128))));
-    // Written out: closures are not inlined.
-    let dist = L::to_float(c);
-    let mut room = [dist; 3];
-    for a in 0..3 {
-        let down = L::ilt(L::iload(&st.down[a], 0), izero);
-        let along = L::load(&st.along[a], 0);
-        let f = L::select(down, L::sub(L::add(cell[a], one), p[a]), L::sub(p[a], cell[a]));
-        room[a] = L::sub(L::mul(dist, along), L::mul(L::add(f, L::splat(LEAP_MARGIN)), along));
-    }
-    let j = L::imax(L::to_int(L::min(L::min(room[0], room[1]), room[2])), izero);
+    let along = [L::load(&st.along[0], 0), L::load(&st.along[1], 0), L::load(&st.along[2], 0)];
+    let down = [
+        L::ilt(L::iload(&st.down[0], 0), izero),
+        L::ilt(L::iload(&st.down[1], 0), izero),
+        L::ilt(L::iload(&st.down[2], 0), izero),
+    ];
+    let j = leap_samples::<L>(c, &p, &cell, &along, &down);
     let leapt = L::iadd(run_end, L::iadd(j, ione));
     // A dense run: `((d − 1)·per_voxel − margin) >> FIXED` more samples where the voxel is
     // non-empty at distance ≥ 1, at least the minimum run, trimmed at the last sample.
