@@ -91,6 +91,19 @@ fn fixed(x: f64) -> i64 {
     (x.min((1u64 << 24) as f64) * (1u64 << FIXED) as f64) as i64
 }
 
+/// A walker's counts ([`Walker::terms`]).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct WalkTerms {
+    /// Samples per voxel of movement along each axis ([`STILL`] where the ray does not move
+    /// along it), and the axes along which it goes down.
+    pub along: [f32; 3],
+    pub down: [bool; 3],
+    /// Samples per voxel of chessboard length, rounded down, and the rounding margin, rounded up,
+    /// in fixed point.
+    pub per_voxel: i64,
+    pub margin: i64,
+}
+
 /// Cuts one ray into intervals from the coding array.
 pub struct Walker<'a> {
     codes: &'a [u8],
@@ -126,16 +139,31 @@ impl<'a> Walker<'a> {
         segments_from: Option<u32>,
         run: u32,
     ) -> Walker<'a> {
+        let WalkTerms { along, down, per_voxel, margin } = Walker::terms(step_in_index);
         Walker {
             codes,
             bricks,
             max: Vec3::new((dims[0] - 1) as f32, (dims[1] - 1) as f32, (dims[2] - 1) as f32),
-            per_voxel: fixed(1.0 / step_in_index.abs().max_element() as f64),
-            margin: fixed(ROUNDING_MARGIN / step_in_index.abs().max_element() as f64) + 1,
-            along: step_in_index.abs().to_array().map(|s| if s > 0.0 { (1.0 / s).min(STILL) } else { STILL }),
-            down: step_in_index.to_array().map(|s| s < 0.0),
+            per_voxel,
+            margin,
+            along,
+            down,
             segments_from: segments_from.map(|n| n.max(2) as i64),
             run: run.max(1) as i64,
+        }
+    }
+
+    /// What a walker counts by for a ray whose index-space displacement per sample is
+    /// `step_in_index` (for walkers in SIMD lanes, which count as [`Walker::leap`] and
+    /// [`Walker::interval`] do).
+    #[inline]
+    pub(crate) fn terms(step_in_index: Vec3) -> WalkTerms {
+        let longest = step_in_index.abs().max_element() as f64;
+        WalkTerms {
+            along: step_in_index.abs().to_array().map(|s| if s > 0.0 { (1.0 / s).min(STILL) } else { STILL }),
+            down: step_in_index.to_array().map(|s| s < 0.0),
+            per_voxel: fixed(1.0 / longest),
+            margin: fixed(ROUNDING_MARGIN / longest) + 1,
         }
     }
 
@@ -143,12 +171,6 @@ impl<'a> Walker<'a> {
     /// lanes, which leap as [`Walker::leap`] does).
     pub(crate) fn leap_terms(&self) -> ([f32; 3], [bool; 3]) {
         (self.along, self.down)
-    }
-
-    /// Samples per voxel of chessboard length and the rounding margin, in the walker's fixed point
-    /// (for walkers in SIMD lanes, whose dense runs [`Walker::interval`] counts from them).
-    pub(crate) fn run_terms(&self) -> (i64, i64) {
-        (self.per_voxel, self.margin)
     }
 
     /// The interval starting at sample `k`, at index-space position `p`; `last` is the ray's last

@@ -17,7 +17,7 @@ use super::lanes::{
 };
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
-use crate::accel::intervals::{Interval, Method, Walker};
+use crate::accel::intervals::{Interval, Method, WalkTerms, Walker};
 use crate::accel::{Bricks, Encoder, empty_at_distance};
 use crate::camera::Ray;
 use crate::shade::{KernelLight, Shader, Shading};
@@ -811,6 +811,12 @@ impl<'a> Kernel<'a> {
         stats.rays += 1;
         let (k0, k1, line) = self.locate(ray)?;
         stats.rays_hit += 1;
+        Some(self.walk_of((k0, k1), line, leap_codes))
+    }
+
+    /// A ray's walk from its first sample, `k0 ..= k1` on `line`.
+    #[inline(always)]
+    fn walk_of(&self, (k0, k1): (i64, i64), line: RayLine, leap_codes: Option<&'a [u8]>) -> RayWalk<'a> {
         let walker = match (self.method, self.codes) {
             (Method::Reference, _) | (_, None) => None,
             (_, Some((codes, bricks))) => Some(Walker::new(
@@ -822,7 +828,7 @@ impl<'a> Kernel<'a> {
                 self.dense_run,
             )),
         };
-        Some(RayWalk {
+        RayWalk {
             walker,
             line,
             k: k0,
@@ -833,7 +839,7 @@ impl<'a> Kernel<'a> {
             run_end: k0,
             cap: LANES,
             fresh: true,
-        })
+        }
     }
 
     /// Prepares in the lanes the sub-samples of the short coherent segments the walk marked in
@@ -1146,23 +1152,20 @@ impl<'a> Kernel<'a> {
         taken.clear();
         index.clear();
         for (g, ray) in rays.iter().enumerate() {
-            let Some(w) = self.begin(ray, stats, leap_codes) else {
+            stats.rays += 1;
+            let Some((k0, k1, line)) = self.locate(ray) else {
                 pixels[g] = self.miss();
                 continue;
             };
-            let Some(walker) = &w.walker else {
-                pixels[g] = self.walk_from(&w, w.k, Accumulator::EMPTY, stats);
-                continue;
-            };
-            let (along, down) = walker.leap_terms();
-            let (per_voxel, margin) = walker.run_terms();
+            stats.rays_hit += 1;
+            let WalkTerms { along, down, per_voxel, margin } = Walker::terms(line.d * line.step);
             // Lane arithmetic is 32-bit (as for the walker lanes of `cast_group`), and so are the
-            // dense runs' fixed-point counts.
-            if along.iter().any(|&s| s < 128.0) && w.k >= 0 && w.k1 < 1 << 30 && per_voxel < (1 << 31) / 128 {
+            // dense runs' fixed-point counts; the scalar loop takes any other ray.
+            if along.iter().any(|&s| s < 128.0) && k0 >= 0 && k1 < 1 << 30 && per_voxel < (1 << 31) / 128 {
                 taken.push(PacketRay {
-                    line: w.line,
-                    k0: w.k as i32,
-                    k1: w.k1 as i32,
+                    line,
+                    k0: k0 as i32,
+                    k1: k1 as i32,
                     along,
                     down,
                     per_voxel: per_voxel as i32,
@@ -1170,7 +1173,8 @@ impl<'a> Kernel<'a> {
                 });
                 index.push(g);
             } else {
-                pixels[g] = self.walk_from(&w, w.k, Accumulator::EMPTY, stats);
+                let w = self.walk_of((k0, k1), line, leap_codes);
+                pixels[g] = self.walk_from(&w, k0, Accumulator::EMPTY, stats);
             }
         }
         results.clear();
