@@ -12,8 +12,8 @@ use glam::{Vec3, Vec3A};
 use rayon::prelude::*;
 
 use super::lanes::{
-    self, AHEAD, Accum, Batch, Entry, Evaluated, HALF, LANES, LaneContext, LeapContext, LeapLanes, PacketContext,
-    PacketCounts, PacketLanes, PacketRay, RayLine, SEGMENT, Simd, WALKERS, WIDE,
+    self, AHEAD, Batch, Entry, Evaluated, HALF, LANES, LaneContext, LeapContext, LeapLanes, PacketContext, PacketLanes,
+    PacketRay, RayLine, SEGMENT, Simd, WALKERS, WIDE,
 };
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
@@ -368,14 +368,13 @@ impl Default for Ahead {
     }
 }
 
-/// Scratch of [`Kernel::resample_ray`]: a batch (and a second ray's, joined to it as the render
-/// joins them) and what the lanes made of it.
 /// A thread's scratch for [`Kernel::cast_packet`].
 #[derive(Default)]
 pub(crate) struct PacketScratch {
     rays: Vec<PacketRay>,
     index: Vec<usize>,
-    results: Vec<Accum>,
+    /// Each ray's colour and transparency.
+    results: Vec<[f32; 4]>,
     lanes: Box<PacketLanes>,
     out: Box<Evaluated>,
     walk: Box<LeapLanes>,
@@ -384,6 +383,8 @@ pub(crate) struct PacketScratch {
     handoff: Vec<Entry>,
 }
 
+/// Scratch of [`Kernel::resample_ray`]: a batch (and a second ray's, joined to it as the render
+/// joins them) and what the lanes made of it.
 #[derive(Default)]
 pub(crate) struct Scratch {
     batch: Batch,
@@ -441,12 +442,12 @@ pub struct Kernel<'a> {
     shader: &'a Shader,
     codes: Option<(&'a [u8], Bricks)>,
     /// The coding whose octants' leap codes groups of rays leap by ([`crate::accel::octant`]),
-    /// where the method walks and [`RenderSettings::octant_leaps`] has it do so.
+    /// where the method walks and [`RenderSettings::octant_leaps`](super::RenderSettings::octant_leaps) has it do so.
     octants: Option<&'a crate::accel::Coding>,
     dims: [usize; 3],
     method: Method,
     /// Whether walkers cut coherent segments, and the fewest samples one spans: method `new` on a
-    /// coding with coherence distances ([`RenderSettings::shortest_segment`]).
+    /// coding with coherence distances ([`RenderSettings::shortest_segment`](super::RenderSettings::shortest_segment)).
     segments_from: Option<u32>,
     /// The walkers' minimum ordinary run.
     dense_run: u32,
@@ -477,8 +478,10 @@ pub struct Kernel<'a> {
     /// lanes ([`lanes::segments`]), with this colour by opacity (semi, opaque − semi): method `new`,
     /// segments composited by loop, weighed lanes, colour by opacity.
     seg_tint: Option<([f32; 3], [f32; 3])>,
-    /// Whether rays are cast in packets, one a lane, where the kernel allows it.
-    packets: bool,
+    /// The packets' settings, where methods `old` and `new` cast rays in packets, one a lane
+    /// ([`Kernel::cast_packet`]): a lane path that weighs its samples and colours them, and
+    /// [`RenderSettings::packets`](super::RenderSettings::packets).
+    packet: Option<PacketContext>,
 }
 
 impl<'a> Kernel<'a> {
@@ -514,7 +517,7 @@ impl<'a> Kernel<'a> {
         };
         let correction = OpacityCorrection::new(s.step, s.reference_step);
         let coherent = s.method == Method::New && scene.coding.is_some_and(|c| c.encoder() != Encoder::None);
-        Kernel {
+        let mut kernel = Kernel {
             sampler: Sampler::new(scene.opacity, s.interpolation),
             shader: &scene.shader,
             codes,
@@ -545,8 +548,10 @@ impl<'a> Kernel<'a> {
             },
             lanes,
             leap,
-            packets: s.packets,
-        }
+            packet: None,
+        };
+        kernel.packet = kernel.packet_context().filter(|_| s.packets);
+        kernel
     }
 
     /// The lanes' inputs, or `None` where they do not apply: nearest-voxel reconstruction, a
@@ -1105,30 +1110,29 @@ impl<'a> Kernel<'a> {
         self.pixel(&acc)
     }
 
-    /// The packets' settings, where this kernel casts rays in packets ([`lanes::cast_packets`]):
+    /// The packets' settings, where this kernel can cast rays in packets ([`lanes::cast_packets`]):
     /// methods `old` and `new` on a lane path that weighs its samples and colours them.
     fn packet_context(&self) -> Option<PacketContext> {
         let half = self.weigh?;
         let ctx = self.lanes.as_ref()?;
         (matches!(self.method, Method::Old | Method::New)
             && self.leap.is_some()
-            && (ctx.tint.is_some() || ctx.rgb.is_some())
-            && self.packets)
-            .then_some(PacketContext {
-                run: self.dense_run as i32,
-                termination: self.termination,
-                half,
-                opaque_below: OPAQUE_BELOW,
-                scene: ctx.point_lights,
-                segments_from: self.segments_from.map_or(0, |n| n.max(2) as i32),
-                segment_lanes: self.segments == SegmentMode::Loop,
-                tint: ctx.tint,
-            })
+            && (ctx.tint.is_some() || ctx.rgb.is_some()))
+        .then_some(PacketContext {
+            run: self.dense_run as i32,
+            termination: self.termination,
+            half,
+            opaque_below: OPAQUE_BELOW,
+            scene: ctx.point_lights,
+            segments_from: self.segments_from.map_or(0, |n| n.max(2) as i32),
+            segment_lanes: self.segments == SegmentMode::Loop,
+            tint: ctx.tint,
+        })
     }
 
     /// Whether [`Kernel::cast_packet`] takes this kernel's rays.
     pub(crate) fn casts_packets(&self) -> bool {
-        self.packet_context().is_some()
+        self.packet.is_some()
     }
 
     /// Casts `rays` (a band's groups that leap by `leap_codes`, in order) in packets of rays, one a
@@ -1143,7 +1147,7 @@ impl<'a> Kernel<'a> {
         scratch: &mut PacketScratch,
         pixels: &mut [[f32; 4]],
     ) {
-        let (Some(pc), Some(ctx), Some(leap)) = (self.packet_context(), &self.lanes, &self.leap) else {
+        let (Some(pc), Some(ctx), Some(leap)) = (&self.packet, &self.lanes, &self.leap) else {
             unreachable!("cast_packet without packets");
         };
         let leap = LeapContext { codes: leap_codes.unwrap_or(leap.codes), ..*leap };
@@ -1178,8 +1182,7 @@ impl<'a> Kernel<'a> {
             }
         }
         results.clear();
-        results.resize(taken.len(), Accum { color: [0.0; 3], transparency: 1.0 });
-        let mut counts = PacketCounts::default();
+        results.resize(taken.len(), [0.0, 0.0, 0.0, 1.0]);
         // Rays walk empty cells in the walker lanes, a group at a time (their reads in flight
         // together), and sample in the packets' lanes: each ray first walks to its first
         // material, and a ray a packet parks in a gap walks across it. A ray that walks out of
@@ -1208,13 +1211,12 @@ impl<'a> Kernel<'a> {
                     lanes::leap(self.simd, &leap, walk, on, &mut fetches, &mut stop),
                     "a lane path without walkers"
                 );
-                counts.fetches += fetches;
+                stats.fetches += fetches;
                 for (g, e) in chunk.iter().enumerate() {
                     if met >> g & 1 == 1 {
                         queue.push(Entry { k: walk_k[g], ..*e });
                     } else {
-                        let [r, gr, b, t] = e.acc;
-                        results[e.ray as usize] = Accum { color: [r, gr, b], transparency: t };
+                        results[e.ray as usize] = e.acc;
                     }
                 }
             }
@@ -1229,11 +1231,11 @@ impl<'a> Kernel<'a> {
                     self.simd,
                     ctx,
                     &leap,
-                    &pc,
+                    pc,
                     taken,
                     (queue, parked, handoff),
                     results,
-                    &mut counts,
+                    stats,
                     (st, &mut live),
                     out,
                 )
@@ -1243,26 +1245,16 @@ impl<'a> Kernel<'a> {
                 break;
             }
         }
-        for (&g, r) in index.iter().zip(results.iter()) {
-            pixels[g] = self.pixel(&Accumulator { color: Vec3A::from_array(r.color), transparency: r.transparency });
+        let accumulated = |[r, g, b, t]: [f32; 4]| Accumulator { color: Vec3A::new(r, g, b), transparency: t };
+        for (&g, &acc) in index.iter().zip(results.iter()) {
+            pixels[g] = self.pixel(&accumulated(acc));
         }
         // Rays handed over at a coherent segment go on one sample at a time, from there.
         for e in handoff.iter() {
-            let g = index[e.ray as usize];
-            // A ray taken met the volume (its statistics were counted then).
-            if let Some(w) = self.begin(&rays[g], &mut Stats::default(), leap_codes) {
-                let [r, gr, b, t] = e.acc;
-                let acc = Accumulator { color: Vec3A::new(r, gr, b), transparency: t };
-                pixels[g] = self.walk_from(&w, e.k as i64, acc, stats);
-            }
+            let r = &taken[e.ray as usize];
+            let w = self.walk_of((r.k0 as i64, r.k1 as i64), r.line, leap_codes);
+            pixels[index[e.ray as usize]] = self.walk_from(&w, e.k as i64, accumulated(e.acc), stats);
         }
-        stats.samples += counts.samples;
-        stats.composited += counts.composited;
-        stats.segments += counts.segments;
-        stats.evaluated += counts.evaluated;
-        stats.shaded += counts.shaded;
-        stats.fetches += counts.fetches;
-        stats.terminated += counts.terminated;
     }
 
     /// Casts up to [`GROUP`] rays side by side; writes each one's RGB (background composited) and

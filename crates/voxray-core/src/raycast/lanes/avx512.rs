@@ -300,13 +300,13 @@ pub(super) unsafe fn cast_packets(
     pc: &super::PacketContext,
     rays: &[super::PacketRay],
     queue: (&[super::Entry], &mut Vec<super::Entry>, &mut Vec<super::Entry>),
-    results: &mut [super::Accum],
-    counts: &mut super::PacketCounts,
+    results: &mut [[f32; 4]],
+    stats: &mut crate::raycast::Stats,
     st: (&mut super::PacketLanes, &mut u32),
     out: &mut Evaluated,
 ) {
     // SAFETY: the instruction set is enabled here; the caller vouches for the rest.
     unsafe {
-        super::packet::cast_lanes::<super::pair::Pair<Avx512>>(ctx, leap, pc, rays, queue, results, counts, st, out)
+        super::packet::cast_lanes::<super::pair::Pair<Avx512>>(ctx, leap, pc, rays, queue, results, stats, st, out)
     };
 }

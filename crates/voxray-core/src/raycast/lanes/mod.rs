@@ -17,7 +17,7 @@ mod packet;
 #[cfg(target_arch = "x86_64")]
 mod pair;
 
-pub(crate) use packet::{Accum, Entry, PacketContext, PacketCounts, PacketLanes, PacketRay};
+pub(crate) use packet::{Entry, PacketContext, PacketLanes, PacketRay};
 
 use serde::{Deserialize, Serialize};
 
@@ -371,8 +371,8 @@ pub(crate) unsafe fn cast_packets(
     pc: &PacketContext,
     rays: &[PacketRay],
     queue: (&[Entry], &mut Vec<Entry>, &mut Vec<Entry>),
-    results: &mut [Accum],
-    counts: &mut PacketCounts,
+    results: &mut [[f32; 4]],
+    stats: &mut super::Stats,
     st: (&mut PacketLanes, &mut u32),
     out: &mut Evaluated,
 ) -> bool {
@@ -381,13 +381,13 @@ pub(crate) unsafe fn cast_packets(
         Simd::Avx2 => {
             // SAFETY: `simd` was resolved against the running CPU's features; the caller vouches
             // for the rest.
-            unsafe { avx2::cast_packets(ctx, leap, pc, rays, queue, results, counts, st, out) };
+            unsafe { avx2::cast_packets(ctx, leap, pc, rays, queue, results, stats, st, out) };
             true
         }
         #[cfg(target_arch = "x86_64")]
         Simd::Avx512 => {
             // SAFETY: as above.
-            unsafe { avx512::cast_packets(ctx, leap, pc, rays, queue, results, counts, st, out) };
+            unsafe { avx512::cast_packets(ctx, leap, pc, rays, queue, results, stats, st, out) };
             true
         }
         _ => false,

@@ -13,6 +13,8 @@ use super::{
     Evaluated, LaneContext, Lanes, LeapContext, Points, RayLine, WIDE, cell_codes, corrected, evaluate_points,
     leap_samples, mean_or_lit, weigh_lanes,
 };
+use crate::accel::intervals::FIXED;
+use crate::raycast::Stats;
 
 /// Most rays a packet holds: two AVX-512 vectors.
 pub(crate) const PACKET: usize = WIDE;
@@ -54,13 +56,6 @@ pub(crate) struct PacketContext {
     pub tint: Option<([f32; 3], [f32; 3])>,
 }
 
-/// A finished ray: its accumulated colour and transparency.
-#[derive(Clone, Copy, Debug, Default)]
-pub(crate) struct Accum {
-    pub color: [f32; 3],
-    pub transparency: f32,
-}
-
 /// A ray waiting for a lane (or parked by one): which it is, the sample it goes on from, and
 /// what it has accumulated (colour, transparency).
 #[derive(Clone, Copy, Debug)]
@@ -68,18 +63,6 @@ pub(crate) struct Entry {
     pub ray: u32,
     pub k: i32,
     pub acc: [f32; 4],
-}
-
-/// What a packet counted, as the scalar path counts it.
-#[derive(Clone, Copy, Debug, Default)]
-pub(crate) struct PacketCounts {
-    pub samples: u64,
-    pub shaded: u64,
-    pub fetches: u64,
-    pub terminated: u64,
-    pub segments: u64,
-    pub composited: u64,
-    pub evaluated: u64,
 }
 
 /// The lanes' rays, one a lane.
@@ -162,21 +145,21 @@ impl PacketLanes {
     /// Lane `l`'s ray as an entry, from its `k`.
     #[inline]
     fn entry(&self, l: usize) -> Entry {
-        Entry {
-            ray: self.ray[l] as u32,
-            k: self.k[l],
-            acc: [self.acc[0][l], self.acc[1][l], self.acc[2][l], self.acc[3][l]],
-        }
+        Entry { ray: self.ray[l] as u32, k: self.k[l], acc: self.acc(l) }
     }
 
-    /// Lane `l`'s ray as finished.
+    /// What lane `l`'s ray accumulated: colour, transparency.
     #[inline]
-    fn result(&self, l: usize) -> Accum {
-        Accum { color: [self.acc[0][l], self.acc[1][l], self.acc[2][l]], transparency: self.acc[3][l] }
+    fn acc(&self, l: usize) -> [f32; 4] {
+        [self.acc[0][l], self.acc[1][l], self.acc[2][l], self.acc[3][l]]
     }
 }
 
-/// Casts `rays` in packets of `L::N` lanes into `results` (one per ray, in order).
+/// Casts the rays of `queue` (entries into `rays`) in packets of `L::N` lanes, each one's colour
+/// and transparency into `results` (one per ray of `rays`), counting into `stats` as the scalar path
+/// counts; parks the rays that reach a gap of empty cells in `parked` (and returns once the queue
+/// is taken and enough are parked to walk together, the lanes that are `live` kept in `st`), and
+/// hands those at a coherent segment to `handoff` where the lanes do not composite segments.
 ///
 /// # Safety
 /// Runs with `L`'s instruction set; `ctx` satisfies [`LaneContext::supports`], `leap.codes` is
@@ -190,8 +173,8 @@ pub(crate) unsafe fn cast_lanes<L: Lanes>(
     pc: &PacketContext,
     rays: &[PacketRay],
     (queue, parked, handoff): (&[Entry], &mut Vec<Entry>, &mut Vec<Entry>),
-    results: &mut [Accum],
-    counts: &mut PacketCounts,
+    results: &mut [[f32; 4]],
+    stats: &mut Stats,
     (st, live): (&mut PacketLanes, &mut u32),
     out: &mut Evaluated,
 ) {
@@ -257,18 +240,18 @@ pub(crate) unsafe fn cast_lanes<L: Lanes>(
                 evaluate_points::<L, true>(ctx, &points, out, 0);
                 weigh_lanes::<L>(pc.half, out, 0);
             }
-            let alpha = L::load(&out.alpha, 0);
-            let shaded_lanes = L::and(evaluated, L::gt(alpha, zero));
+            let positive = L::gt(L::load(&out.alpha, 0), zero);
+            let shaded_lanes = L::and(evaluated, positive);
             // The first sample of a run right after a segment is that segment's end, buffered:
             // composited, not taken again.
             let buffered = L::and(ready, ieq::<L>(k, L::iload(&st.buf_k, 0)));
             let taken = L::and_not(evaluated, buffered);
-            counts.samples += L::bits(taken).count_ones() as u64;
-            counts.evaluated += L::bits(evaluated).count_ones() as u64;
-            counts.shaded += L::bits(L::and_not(shaded_lanes, buffered)).count_ones() as u64;
-            counts.composited += L::bits(ready).count_ones() as u64;
+            stats.samples += L::bits(taken).count_ones() as u64;
+            stats.evaluated += L::bits(evaluated).count_ones() as u64;
+            stats.shaded += L::bits(L::and_not(shaded_lanes, buffered)).count_ones() as u64;
+            stats.composited += L::bits(ready).count_ones() as u64;
             // `Accumulator::add_shaded` in the lanes of lit samples.
-            let lit = L::and(ready, L::gt(alpha, zero));
+            let lit = L::and(ready, positive);
             let a = L::load(&out.weight, 0);
             let tr = L::load(&st.acc[3], 0);
             let w = L::mul(tr, a);
@@ -297,8 +280,8 @@ pub(crate) unsafe fn cast_lanes<L: Lanes>(
                 // SAFETY: the instruction set is the caller's.
                 let ended =
                     unsafe { composite_segments::<L>(st, pc, seg1, L::isub(k, L::iload(&st.seg_start, 0)), out) };
-                counts.segments += L::bits(seg1).count_ones() as u64;
-                counts.composited += ended.1;
+                stats.segments += L::bits(seg1).count_ones() as u64;
+                stats.composited += ended.1;
                 terminated |= ended.0;
                 finished |= ended.0;
                 keep_end::<L>(st, seg1, out);
@@ -306,11 +289,11 @@ pub(crate) unsafe fn cast_lanes<L: Lanes>(
             }
             let next = L::iselect(seg0, L::isplat(2), L::iselect(seg1, izero, mode));
             L::istore(next, &mut st.mode, 0);
-            counts.terminated += terminated.count_ones() as u64;
+            stats.terminated += terminated.count_ones() as u64;
         }
         // The codes read above, for the lanes still going: `Walker::interval` at `run_end`.
         let fetch = L::and_not(fetch, L::from_bits(terminated));
-        counts.fetches += L::bits(fetch).count_ones() as u64;
+        stats.fetches += L::bits(fetch).count_ones() as u64;
         // SAFETY: the instruction set is the caller's.
         let Step { mut k, mut run_end, walking, past, coherent, n } =
             unsafe { interval::<L>(st, fetch, c, p, cell, k, run_end, k1, run, pc.segments_from) };
@@ -318,11 +301,10 @@ pub(crate) unsafe fn cast_lanes<L: Lanes>(
         // Lanes that walked into this round and leapt again are in a gap of empty cells: parked,
         // for the walker lanes to take them across it together.
         let park = L::bits(L::and_not(walking, evaluated)) & !finished;
-        let mut coherent_bits = L::bits(coherent);
-        if pc.segment_lanes {
+        let handed = if pc.segment_lanes {
             // A coherent segment from `run_end`: its start sampled next round, or taken from the
             // buffer where the last segment ended there, and its end the round after.
-            if coherent_bits != 0 {
+            if L::bits(coherent) != 0 {
                 let from_buffer = L::and(coherent, ieq::<L>(run_end, L::iload(&st.buf_k, 0)));
                 L::istore(L::iselect(coherent, run_end, L::iload(&st.seg_start, 0)), &mut st.seg_start, 0);
                 let end = L::iadd(run_end, n);
@@ -332,22 +314,23 @@ pub(crate) unsafe fn cast_lanes<L: Lanes>(
                 let mode = L::iselect(coherent, L::iselect(from_buffer, L::isplat(2), ione), mode);
                 L::istore(mode, &mut st.mode, 0);
             }
-            coherent_bits = 0;
+            0
         } else {
             // The scalar loop takes the rest of the ray (and reads the segment's code again).
-            counts.fetches -= coherent_bits.count_ones() as u64;
-        }
-        let coherent = coherent_bits;
+            let handed = L::bits(coherent);
+            stats.fetches -= handed.count_ones() as u64;
+            handed
+        };
         L::istore(k, &mut st.k, 0);
         L::istore(run_end, &mut st.run_end, 0);
-        *live &= !(finished | park | coherent);
+        *live &= !(finished | park | handed);
         let mut left = park;
         while left != 0 {
             let l = left.trailing_zeros() as usize;
             left &= left - 1;
             parked.push(st.entry(l));
         }
-        let mut left = coherent;
+        let mut left = handed;
         while left != 0 {
             let l = left.trailing_zeros() as usize;
             left &= left - 1;
@@ -357,7 +340,7 @@ pub(crate) unsafe fn cast_lanes<L: Lanes>(
         while left != 0 {
             let l = left.trailing_zeros() as usize;
             left &= left - 1;
-            results[st.ray[l]] = st.result(l);
+            results[st.ray[l]] = st.acc(l);
         }
     }
 }
@@ -384,7 +367,7 @@ unsafe fn interval<L: Lanes>(
     run: L::I,
     shortest: i32,
 ) -> Step<L> {
-    let (izero, ione, one) = (L::isplat(0), L::isplat(1), L::splat(1.0));
+    let (izero, ione) = (L::isplat(0), L::isplat(1));
     let empty = L::and(fetch, L::and(L::ilt(izero, c), L::ilt(c, L::isplat(128))));
     let along = [L::load(&st.along[0], 0), L::load(&st.along[1], 0), L::load(&st.along[2], 0)];
     let down = [
@@ -398,18 +381,16 @@ unsafe fn interval<L: Lanes>(
     // non-empty at distance ≥ 1, at least the minimum run, trimmed at the last sample.
     let dn = L::iand(c, L::isplat(127));
     let long = L::and(L::ilt(L::isplat(127), c), L::ilt(izero, dn));
-    let by_distance = L::sar(
-        L::isub(L::imul(L::isub(dn, ione), L::iload(&st.per_voxel, 0)), L::iload(&st.margin, 0)),
-        crate::accel::intervals::FIXED,
-    );
+    let per_voxel = L::iload(&st.per_voxel, 0);
     let left = L::isub(k1, run_end);
     let (jr, coherent, n) = if shortest > 0 {
         // Method `new`: a coherent segment of `(d·per_voxel) >> FIXED` samples, trimmed at the
         // last one, where it spans at least `shortest`; the minimum run otherwise.
-        let n = L::imin(L::sar(L::imul(dn, L::iload(&st.per_voxel, 0)), crate::accel::intervals::FIXED), left);
+        let n = L::imin(L::sar(L::imul(dn, per_voxel), FIXED), left);
         (run, L::and_not(L::and(fetch, long), L::ilt(n, L::isplat(shortest))), n)
     } else {
-        (L::iselect(long, L::imax(by_distance, run), run), L::and(fetch, L::gt(one, one)), izero)
+        let by_distance = L::sar(L::isub(L::imul(L::isub(dn, ione), per_voxel), L::iload(&st.margin, 0)), FIXED);
+        (L::iselect(long, L::imax(by_distance, run), run), L::from_bits(0), izero)
     };
     let jr = L::imax(L::imin(jr, left), izero);
     let runs = L::and_not(L::and_not(fetch, empty), coherent);
