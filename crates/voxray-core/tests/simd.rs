@@ -1,8 +1,9 @@
 //! The SIMD sample lanes against the scalar kernel: every path this CPU has, with rays in packets
 //! (a ray a lane) and in batches (a ray's samples in the lanes), gives the same image bytes and the
-//! same sample counts as `Simd::Scalar` (which casts rays one sample at a time), for every method, both projections, point and
-//! directional lights, colour by opacity and per voxel, and volumes small enough that many samples
-//! fall in border cells (which the lanes hand back to the scalar code).
+//! same sample counts as `Simd::Scalar` (which casts rays one sample at a time), for every method,
+//! both projections, point and directional lights, colour by opacity and per voxel, and volumes
+//! small enough that many samples fall in border cells (whose gradient the lanes take from the six
+//! clamped taps, as the scalar sampler does).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 

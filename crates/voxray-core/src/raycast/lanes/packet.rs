@@ -475,7 +475,9 @@ unsafe fn composite_segments<L: Lanes>(
     }
     let inv = L::div(one, L::to_float(L::iselect(m, n, L::isplat(1))));
     let rise = L::sub(a1, a0);
-    let mut most = 0;
+    // The longest segment's sub-samples, and all of them (the scalar loop counts a segment's
+    // sub-samples whole, terminated or not).
+    let (mut most, mut subs) = (0, 0u64);
     let mut ns = [0i32; PACKET];
     L::istore(n, &mut ns, 0);
     let mut left = L::bits(m);
@@ -483,6 +485,7 @@ unsafe fn composite_segments<L: Lanes>(
         let l = left.trailing_zeros() as usize;
         left &= left - 1;
         most = most.max(ns[l]);
+        subs += ns[l] as u64;
     }
     let mut tr = L::load(&st.acc[3], 0);
     let mut acc = [L::load(&st.acc[0], 0), L::load(&st.acc[1], 0), L::load(&st.acc[2], 0)];
@@ -515,14 +518,6 @@ unsafe fn composite_segments<L: Lanes>(
     }
     for (c, v) in acc.into_iter().chain([tr]).enumerate() {
         L::store(v, &mut st.acc[c], 0);
-    }
-    // The scalar loop counts a segment's sub-samples whole, terminated or not.
-    let mut subs = 0u64;
-    let mut left = L::bits(m);
-    while left != 0 {
-        let l = left.trailing_zeros() as usize;
-        left &= left - 1;
-        subs += ns[l] as u64;
     }
     (terminated, subs)
 }
