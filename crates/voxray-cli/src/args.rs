@@ -310,7 +310,9 @@ pub struct RenderArgs {
 
     /// Ordinary samples the accelerated walk takes, at least, where a code gives an ordinary step,
     /// before it reads the codes again (1 = the dissertation's walk). Exact samples: `old` stays
-    /// identical to `reference` for any value, and `new` takes fewer coherent segments. [default: 8]
+    /// identical to `reference` for any value, and `new` takes fewer coherent segments the longer
+    /// the run. [default: 1 where the step is half the reference step or equal to it, whose rays
+    /// are cast in packets; 8 for any other step]
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096))]
     pub dense_run: Option<u32>,
 

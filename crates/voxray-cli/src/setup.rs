@@ -273,7 +273,7 @@ impl Job {
                 Some(s) => Simd::parse(s)
                     .with_context(|| format!("unknown --simd '{s}'; must be one of: auto, scalar, avx2, avx512"))?,
             },
-            dense_run: args.dense_run.unwrap_or(defaults.dense_run),
+            dense_run: args.dense_run.or(defaults.dense_run),
             shortest_segment: args.shortest_segment.unwrap_or(defaults.shortest_segment),
             occupancy: !args.no_occupancy,
             octant_leaps: !args.no_octant_leaps,

@@ -64,7 +64,7 @@ proptest! {
         let o = random_volume([dims.0, dims.1, dims.2], &cells);
         let coding = Coding::build(&o, Encoder::None, 0.015);
         let reference = scene(&o, &coding, settings(Method::Reference, ert));
-        let old = scene(&o, &coding, RenderSettings { dense_run, ..settings(Method::Old, ert) });
+        let old = scene(&o, &coding, RenderSettings { dense_run: Some(dense_run), ..settings(Method::Old, ert) });
         let cam = camera(&reference, az, el, perspective);
         let (a, b) = (render(&reference, &cam, 24, 20), render(&old, &cam, 24, 20));
         prop_assert!(a.image == b.image, "leaping changed the image");
@@ -87,7 +87,7 @@ proptest! {
         let stats = *runs.stats();
         let single = Coding::from_parts(o.dims(), flat, Encoder::None, 0.015, stats).unwrap();
         let settings =
-            RenderSettings { method: Method::Old, early_termination: 1.0, step, dense_run: 1, ..RenderSettings::default() };
+            RenderSettings { method: Method::Old, early_termination: 1.0, step, dense_run: Some(1), ..RenderSettings::default() };
         let (a, b) = (scene(&o, &runs, settings), scene(&o, &single, settings));
         let cam = camera(&a, az, el, perspective);
         let (a, b) = (render(&a, &cam, 24, 20), render(&b, &cam, 24, 20));
@@ -127,7 +127,7 @@ proptest! {
     ) {
         let o = random_volume([dims.0, dims.1, dims.2], &cells);
         let coding = Coding::build(&o, Encoder::Taylor, 0.015);
-        let s = scene(&o, &coding, RenderSettings { dense_run, shortest_segment, ..settings(method, 1.0) });
+        let s = scene(&o, &coding, RenderSettings { dense_run: Some(dense_run), shortest_segment, ..settings(method, 1.0) });
         let cam = camera(&s, az, el, true);
         let kernel = Kernel::new(&s);
         for (px, py) in (0..9).flat_map(|y| (0..9).map(move |x| (x, y))) {

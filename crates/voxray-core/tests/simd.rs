@@ -123,7 +123,7 @@ proptest! {
     ) {
         let case = random_case([dims.0, dims.1, dims.2], &cells, per_voxel, point_light, shininess);
         let base =
-            RenderSettings { method, early_termination: ert, step, dense_run, shortest_segment, ..RenderSettings::default() };
+            RenderSettings { method, early_termination: ert, step, dense_run: Some(dense_run), shortest_segment, ..RenderSettings::default() };
         case.check(base, az, el, perspective)?;
     }
 }
@@ -139,7 +139,7 @@ fn a_batch_filled_inside_a_dense_run_continues_it() {
         method: Method::Old,
         early_termination: 1.0,
         step: 0.5,
-        dense_run: 1,
+        dense_run: Some(1),
         ..RenderSettings::default()
     };
     case.check(base, 140.05475695632984, 31.78594373375761, false).unwrap();

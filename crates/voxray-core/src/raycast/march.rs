@@ -525,7 +525,7 @@ impl<'a> Kernel<'a> {
             dims: d,
             method: s.method,
             segments_from: coherent.then_some(s.shortest_segment),
-            dense_run: s.dense_run,
+            dense_run: s.minimum_run(),
             segments: s.segments,
             by_opacity: matches!(scene.opacity.color(), crate::transfer::VoxelColor::ByOpacity { .. }),
             index_from_scene: scene.index_from_scene,

@@ -53,10 +53,11 @@ pub struct RenderSettings {
     #[serde(default)]
     pub simd: Simd,
     /// Ordinary samples the accelerated walk takes, at least, where a code gives an ordinary step
-    /// (default 8; 1 is the dissertation's walk, a code read per ordinary sample). Exact samples,
-    /// so `old` stays bit-identical to `reference` for any value; `new` takes fewer segments.
-    #[serde(default = "default_dense_run")]
-    pub dense_run: u32,
+    /// (1 is the dissertation's walk, a code read per ordinary sample). Exact samples, so `old`
+    /// stays bit-identical to `reference` for any value; `new` takes fewer segments the longer the
+    /// run. `None`, the default, takes [`RenderSettings::minimum_run`]'s choice.
+    #[serde(default)]
+    pub dense_run: Option<u32>,
     /// Leave out the rays that meet no cell a non-empty voxel touches (methods `old` and `new`;
     /// their pixels are the background either way): on by default, off to compare.
     #[serde(default = "on")]
@@ -83,13 +84,15 @@ pub struct RenderSettings {
     pub shortest_segment: u32,
 }
 
-/// [`RenderSettings::dense_run`]'s default: half a batch of lanes, measured best on the BENCH.md
-/// scenes (bench/README.md).
-pub const DEFAULT_DENSE_RUN: u32 = 8;
+/// The minimum run where rays are cast in packets (bench/README.md, "Fifteenth session"): a lane
+/// reads its next code a round ahead, so a run of one sample costs a packet no wait, and the
+/// samples a longer run takes in empty cells after a speck of material each cost a lane's round.
+pub const PACKET_DENSE_RUN: u32 = 1;
 
-fn default_dense_run() -> u32 {
-    DEFAULT_DENSE_RUN
-}
+/// The minimum run where a ray's samples are batched in the lanes (the opacity corrections the
+/// packets do not weigh): half a batch, measured best on the BENCH.md scenes; each interval is
+/// planned in turn there, and shorter runs plan more of them.
+pub const BATCH_DENSE_RUN: u32 = 8;
 
 /// [`RenderSettings::shortest_segment`]'s default.
 pub const DEFAULT_SHORTEST_SEGMENT: u32 = 4;
@@ -124,6 +127,19 @@ impl SegmentMode {
     }
 }
 
+impl RenderSettings {
+    /// The minimum ordinary run the walk takes: [`RenderSettings::dense_run`] where set, else
+    /// [`PACKET_DENSE_RUN`] where the opacity correction's exponent (step / reference step) is ½ or
+    /// 1, the cases the packets weigh, and [`BATCH_DENSE_RUN`] for any other. The choice follows the
+    /// settings only, not the SIMD path nor [`RenderSettings::packets`], so that every path renders
+    /// the same bytes.
+    pub fn minimum_run(&self) -> u32 {
+        // In the kernel's own precision (`OpacityCorrection`).
+        let exponent = (self.step / self.reference_step) as f32;
+        self.dense_run.unwrap_or(if exponent == 0.5 || exponent == 1.0 { PACKET_DENSE_RUN } else { BATCH_DENSE_RUN })
+    }
+}
+
 impl Default for RenderSettings {
     fn default() -> Self {
         RenderSettings {
@@ -136,7 +152,7 @@ impl Default for RenderSettings {
             method: Method::Reference,
             segments: SegmentMode::Loop,
             simd: Simd::Auto,
-            dense_run: DEFAULT_DENSE_RUN,
+            dense_run: None,
             occupancy: true,
             octant_leaps: true,
             packets: true,
@@ -656,6 +672,24 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
     use crate::camera::Projection;
+
+    /// The minimum run follows the step (packets at ½ and 1 of the reference step, batches at any
+    /// other), a set value wins, and settings stored before it was optional still read.
+    #[test]
+    fn the_minimum_run_follows_the_step_unless_set() {
+        let s = RenderSettings::default();
+        assert_eq!(s.minimum_run(), PACKET_DENSE_RUN);
+        assert_eq!(RenderSettings { step: 1.0, ..s }.minimum_run(), PACKET_DENSE_RUN);
+        assert_eq!(RenderSettings { step: 0.25, ..s }.minimum_run(), BATCH_DENSE_RUN);
+        assert_eq!(RenderSettings { step: 0.8, reference_step: 1.6, ..s }.minimum_run(), PACKET_DENSE_RUN);
+        assert_eq!(RenderSettings { step: 0.25, dense_run: Some(3), ..s }.minimum_run(), 3);
+        let mut json = serde_json::to_value(s).unwrap();
+        assert_eq!(json["dense_run"], serde_json::Value::Null);
+        json["dense_run"] = 8.into();
+        assert_eq!(serde_json::from_value::<RenderSettings>(json.clone()).unwrap().minimum_run(), 8);
+        json.as_object_mut().unwrap().remove("dense_run");
+        assert_eq!(serde_json::from_value::<RenderSettings>(json).unwrap().dense_run, None);
+    }
 
     /// Every pixel left out of the footprint has a ray that misses the volume's box, for cameras
     /// near and far, perspective and orthographic, with the box off-centre; and the footprint is
