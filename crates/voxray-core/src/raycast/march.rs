@@ -13,7 +13,7 @@ use rayon::prelude::*;
 
 use super::lanes::{
     self, AHEAD, Batch, Entry, Evaluated, HALF, LANES, LaneContext, LeapContext, LeapLanes, PacketContext, PacketLanes,
-    PacketRay, RayLine, SEGMENT, Simd, WALKERS, WIDE,
+    PacketRay, RayLine, SEGMENT, Simd, WALKERS, WIDE, WalkQueue,
 };
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
@@ -378,6 +378,7 @@ pub(crate) struct PacketScratch {
     lanes: Box<PacketLanes>,
     out: Box<Evaluated>,
     walk: Box<LeapLanes>,
+    stream: WalkQueue,
     queue: Vec<Entry>,
     parked: Vec<Entry>,
     handoff: Vec<Entry>,
@@ -1151,7 +1152,8 @@ impl<'a> Kernel<'a> {
             unreachable!("cast_packet without packets");
         };
         let leap = LeapContext { codes: leap_codes.unwrap_or(leap.codes), ..*leap };
-        let PacketScratch { rays: taken, index, results, lanes: st, out, walk, queue, parked, handoff } = scratch;
+        let PacketScratch { rays: taken, index, results, lanes: st, out, walk, stream, queue, parked, handoff } =
+            scratch;
         let mut walk_k = [0i32; WALKERS];
         taken.clear();
         index.clear();
@@ -1183,8 +1185,9 @@ impl<'a> Kernel<'a> {
         }
         results.clear();
         results.resize(taken.len(), [0.0, 0.0, 0.0, 1.0]);
-        // Rays walk empty cells in the walker lanes, a group at a time (their reads in flight
-        // together), and sample in the packets' lanes: each ray first walks to its first
+        // Rays walk empty cells in the walker lanes (AVX-512: a stream, a lane taking the next ray
+        // as soon as its own stops; AVX2: chunks of rays, their reads in flight together), and
+        // sample in the packets' lanes: each ray first walks to its first
         // material, and a ray a packet parks in a gap walks across it. A ray that walks out of
         // the volume keeps what it accumulated; the others queue for a lane.
         parked.clear();
@@ -1193,30 +1196,50 @@ impl<'a> Kernel<'a> {
         let mut live = 0u32;
         loop {
             queue.clear();
-            for chunk in parked.chunks(WALKERS) {
-                let mut on = 0u64;
-                for (g, e) in chunk.iter().enumerate() {
+            if lanes::streams(self.simd) {
+                // The walk as a stream of lanes; its rays queue in the order they were parked, as
+                // the chunks' do.
+                stream.clear();
+                for e in parked.iter() {
                     let r = &taken[e.ray as usize];
-                    walk.set(g, (e.k, r.k1), &r.line, r.along, r.down);
-                    on |= 1 << g;
+                    stream.push((e.k, r.k1), &r.line, r.along, r.down);
                 }
-                let mut met = 0u64;
                 let mut fetches = 0;
-                let mut stop = |g: usize, k: i32, _: Option<u8>| {
-                    walk_k[g] = k;
-                    met |= 1 << g;
-                    None
-                };
-                assert!(
-                    lanes::leap(self.simd, &leap, walk, on, &mut fetches, &mut stop),
-                    "a lane path without walkers"
-                );
+                assert!(lanes::walk_stream(self.simd, &leap, stream, &mut fetches), "a lane path without the stream");
                 stats.fetches += fetches;
-                for (g, e) in chunk.iter().enumerate() {
-                    if met >> g & 1 == 1 {
-                        queue.push(Entry { k: walk_k[g], ..*e });
-                    } else {
+                for (e, &k) in parked.iter().zip(&stream.met) {
+                    if k == WalkQueue::LEFT {
                         results[e.ray as usize] = e.acc;
+                    } else {
+                        queue.push(Entry { k, ..*e });
+                    }
+                }
+            } else {
+                for chunk in parked.chunks(WALKERS) {
+                    let mut on = 0u64;
+                    for (g, e) in chunk.iter().enumerate() {
+                        let r = &taken[e.ray as usize];
+                        walk.set(g, (e.k, r.k1), &r.line, r.along, r.down);
+                        on |= 1 << g;
+                    }
+                    let mut met = 0u64;
+                    let mut fetches = 0;
+                    let mut stop = |g: usize, k: i32, _: Option<u8>| {
+                        walk_k[g] = k;
+                        met |= 1 << g;
+                        None
+                    };
+                    assert!(
+                        lanes::leap(self.simd, &leap, walk, on, &mut fetches, &mut stop),
+                        "a lane path without walkers"
+                    );
+                    stats.fetches += fetches;
+                    for (g, e) in chunk.iter().enumerate() {
+                        if met >> g & 1 == 1 {
+                            queue.push(Entry { k: walk_k[g], ..*e });
+                        } else {
+                            results[e.ray as usize] = e.acc;
+                        }
                     }
                 }
             }

@@ -16,8 +16,10 @@ mod avx512;
 mod packet;
 #[cfg(target_arch = "x86_64")]
 mod pair;
+mod stream;
 
 pub(crate) use packet::{Entry, PacketContext, PacketLanes, PacketRay};
+pub(crate) use stream::WalkQueue;
 
 use serde::{Deserialize, Serialize};
 
@@ -724,6 +726,28 @@ pub(crate) fn leap(
         Simd::Avx512 => {
             // SAFETY: as above.
             unsafe { avx512::leap(ctx, lanes, live, fetches, stop) };
+            true
+        }
+        _ => false,
+    }
+}
+
+/// Whether the path walks rays as a stream ([`walk_stream`]).
+pub(crate) fn streams(simd: Simd) -> bool {
+    simd == Simd::Avx512
+}
+
+/// Walks every ray of `queue` through empty cells from its sample, as [`leap`] walks its lanes
+/// (the same positions, cells and leap lengths), a lane taking the next ray waiting as soon as its
+/// ray stops ([`stream`]), and sets [`WalkQueue::met`]. Adds the empty intervals taken to
+/// `fetches`. Returns false, doing nothing, on a path without the stream (AVX-512 only).
+pub(crate) fn walk_stream(simd: Simd, ctx: &LeapContext, queue: &mut WalkQueue, fetches: &mut u64) -> bool {
+    match simd {
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => {
+            // SAFETY: `simd` was resolved against the running CPU's features; the caller's
+            // context is a kernel's, whose codes are padded.
+            unsafe { stream::walk(ctx, queue, fetches) };
             true
         }
         _ => false,
