@@ -69,23 +69,30 @@ impl Case {
     fn check(&self, base: RenderSettings, az: f64, el: f64, perspective: bool) -> Result<(), TestCaseError> {
         let size = (23, 19);
         let scalar = self.render(RenderSettings { simd: Simd::Scalar, ..base }, az, el, perspective, size);
+        let mut packet_fetches = None;
         for (simd, packets) in simd_paths().into_iter().flat_map(|s| [(s, true), (s, false)]) {
             let f = self.render(RenderSettings { simd, packets, ..base }, az, el, perspective, size);
             let name = format!("{}{}", simd.name(), if packets { "" } else { " (batches)" });
             prop_assert!(f.image == scalar.image, "{name} image differs from scalar");
             // Time, and what the batched walk does ahead of an early termination, differ by path;
-            // without early termination the walks are the same, fetches too (the lanes leap as
-            // far as the scalar walker).
+            // without early termination the batches' walks are the scalar one, fetches too (the
+            // lanes leap as far as the scalar walker). The packets' walker lanes leap by the
+            // bricks' corner codes where they are set: the same samples, other fetches, the same
+            // on every path that casts packets.
             let ert = base.early_termination < 1.0;
             let strip = |mut s: voxray_core::raycast::Stats| {
                 s.time_ms = 0.0;
                 s.evaluated = 0;
-                if ert {
+                if ert || packets {
                     s.fetches = 0;
                 }
                 s
             };
             prop_assert_eq!(strip(f.stats), strip(scalar.stats), "{} statistics differ", name);
+            if packets && !ert {
+                let (fetches, first) = packet_fetches.get_or_insert((f.stats.fetches, name.clone()));
+                prop_assert_eq!(f.stats.fetches, *fetches, "{} fetches differ from {}'s", name, first);
+            }
         }
         Ok(())
     }

@@ -177,10 +177,10 @@ pub struct Coding {
     octants: Octants,
 }
 
-/// The octant arrays made so far: derived from the codes, so two codings with the same codes are
-/// equal whichever they have made.
+/// The octant arrays made so far, each an octant's codes and its bricks' corner codes: derived
+/// from the codes, so two codings with the same codes are equal whichever they have made.
 #[derive(Clone, Debug, Default)]
-struct Octants([std::sync::OnceLock<Vec<u8>>; 8]);
+struct Octants([std::sync::OnceLock<(Vec<u8>, Vec<u8>)>; 8]);
 
 impl PartialEq for Octants {
     fn eq(&self, _: &Octants) -> bool {
@@ -285,8 +285,19 @@ impl Coding {
     /// in [`Coding::bricked`]'s layout: made on the first call for that octant (about a byte per
     /// voxel, kept with the coding).
     pub fn octant_bricked(&self, octant: usize) -> &[u8] {
-        self.octants.0[octant & 7]
-            .get_or_init(|| octant::octant_codes(&self.bricked, self.bricks, self.dims, octant & 7))
+        &self.octant(octant).0
+    }
+    /// The corner codes of the bricks for rays of `octant` ([`octant::corner_codes`]), made with
+    /// [`Coding::octant_bricked`]'s (a byte per 64 voxels).
+    pub fn octant_corners(&self, octant: usize) -> &[u8] {
+        &self.octant(octant).1
+    }
+    fn octant(&self, octant: usize) -> &(Vec<u8>, Vec<u8>) {
+        self.octants.0[octant & 7].get_or_init(|| {
+            let codes = octant::octant_codes(&self.bricked, self.bricks, self.dims, octant & 7);
+            let corners = octant::corner_codes(&codes, self.bricks, self.dims, octant & 7);
+            (codes, corners)
+        })
     }
     /// The octants whose leap codes have been made.
     pub fn octants_made(&self) -> usize {

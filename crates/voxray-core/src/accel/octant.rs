@@ -127,6 +127,40 @@ pub fn octant_codes(codes: &[u8], bricks: Bricks, dims: [usize; 3], octant: usiz
     out
 }
 
+/// The fewest cells a brick's corner code ([`corner_codes`]) spans: enough for its cube to hold
+/// every cell of the brick.
+pub const CORNER_LEAP_MIN: u8 = 4;
+
+/// Per brick of `bricks` (in their order: x fastest, one byte each, then [`Bricks::PAD`] bytes of
+/// 0), the octant code `codes` holds at the brick's cell the octant's rays enter it by (its
+/// corner against the octant's signs, taken inside the volume where the brick is partial), where
+/// that code is an empty cube of at least [`CORNER_LEAP_MIN`] cells; else 0.
+///
+/// A corner code `c` empties the cube of side `c` anchored at the corner, which holds the whole
+/// brick; so from a cell at offset `w` from the corner along an axis (counted the octant's way, 0
+/// to 3), the ray stays in empty cells while that coordinate moves less than `c − w`, as a cell's
+/// own code allows (a corner taken inside a partial brick is nearer the cell than 3 less its
+/// offset, so counting from the whole brick's corner leaps less, never more). A walk reads these
+/// 64 times fewer bytes where space is empty far ahead, and the brick's cell codes only near
+/// material.
+pub fn corner_codes(codes: &[u8], bricks: Bricks, dims: [usize; 3], octant: usize) -> Vec<u8> {
+    let n = dims.map(|d| d.div_ceil(4));
+    let mut out = vec![0u8; n[0] * n[1] * n[2] + Bricks::PAD];
+    if dims.contains(&0) {
+        return out;
+    }
+    let corner = |b: usize, a: usize| (4 * b + if octant >> a & 1 == 1 { 3 } else { 0 }).min(dims[a] - 1);
+    for bz in 0..n[2] {
+        for by in 0..n[1] {
+            for bx in 0..n[0] {
+                let c = codes[bricks.index(corner(bx, 0), corner(by, 1), corner(bz, 2))];
+                out[(bz * n[1] + by) * n[0] + bx] = if empty_at_distance(c) && c >= CORNER_LEAP_MIN { c } else { 0 };
+            }
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
@@ -196,6 +230,56 @@ mod tests {
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// A brick's corner code empties, from each of its cells, every cell the octant's rays can
+        /// reach while each coordinate moves less than the code less the cell's offset from the
+        /// whole brick's corner; and it is set wherever the corner's own code reaches 4.
+        #[test]
+        fn corner_codes_empty_what_their_leaps_cross(
+            nx in 1usize..19, ny in 1usize..11, nz in 1usize..11, live in 0.0f64..0.06, seed in any::<u64>(), octant in 0usize..8,
+        ) {
+            let dims = [nx, ny, nz];
+            let n = nx * ny * nz;
+            let mut rng = seed;
+            let op: Vec<u16> = (0..n).map(|_| {
+                rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                if ((rng >> 33) as f64 / (1u64 << 31) as f64) < live { 1000 } else { 0 }
+            }).collect();
+            let o = crate::transfer::OpacityVolume::from_parts(
+                dims, op, crate::transfer::VoxelColor::ByOpacity { semi: [1.0; 3], opaque: [1.0; 3] });
+            let coding = crate::accel::Coding::build(&o, crate::accel::Encoder::None, 0.015);
+            let (bricked, bricks) = coding.bricked();
+            let oct = octant_codes(bricked, bricks, dims, octant);
+            let corners = corner_codes(&oct, bricks, dims, octant);
+            let linear = coding.linear_codes();
+            let nb = dims.map(|d| d.div_ceil(4));
+            prop_assert_eq!(corners.len(), nb[0] * nb[1] * nb[2] + Bricks::PAD);
+            let mut set = 0;
+            for z in 0..nz { for y in 0..ny { for x in 0..nx {
+                let q = [x, y, z];
+                let c = corners[((z / 4) * nb[1] + y / 4) * nb[0] + x / 4];
+                if c == 0 {
+                    continue;
+                }
+                set += 1;
+                prop_assert!((CORNER_LEAP_MIN..=127).contains(&c));
+                // Offsets from the whole brick's corner the octant's way.
+                let w: [usize; 3] = std::array::from_fn(|a| if octant >> a & 1 == 1 { 3 - q[a] % 4 } else { q[a] % 4 });
+                let reach: [usize; 3] = std::array::from_fn(|a| c as usize - w[a]);
+                for ez in 0..reach[2] { for ey in 0..reach[1] { for ex in 0..reach[0] {
+                    let e = [ex, ey, ez];
+                    let cell: [i64; 3] = std::array::from_fn(|a| if octant >> a & 1 == 1 { q[a] as i64 - e[a] as i64 } else { (q[a] + e[a]) as i64 });
+                    if (0..3).all(|a| cell[a] >= 0 && (cell[a] as usize) < dims[a]) {
+                        let i = (cell[2] as usize * ny + cell[1] as usize) * nx + cell[0] as usize;
+                        prop_assert!(empty_at_distance(linear[i]), "cell {:?} is live, {:?} from {:?} (corner code {})", cell, e, q, c);
+                    }
+                }}}
+            }}}
+            // Where every cell is empty, every whole brick is set.
+            if linear.iter().all(|&c| empty_at_distance(c)) && nx >= 4 {
+                prop_assert!(set > 0);
+            }
+        }
 
         /// The sweep gives the definition's cube sides for every octant, live cells keep their
         /// codes, and every empty cell's side is at least its isotropic distance.

@@ -508,6 +508,7 @@ impl<'a> Kernel<'a> {
                 let (row, slice) = bricks.strides();
                 Some(LeapContext {
                     codes,
+                    corners: &[],
                     brick_row: row as i32,
                     brick_slice: slice as i32,
                     max: [(d[0] - 1) as f32, (d[1] - 1) as f32, (d[2] - 1) as f32],
@@ -1151,7 +1152,12 @@ impl<'a> Kernel<'a> {
         let (Some(pc), Some(ctx), Some(leap)) = (&self.packet, &self.lanes, &self.leap) else {
             unreachable!("cast_packet without packets");
         };
-        let leap = LeapContext { codes: leap_codes.unwrap_or(leap.codes), ..*leap };
+        // The rays share an octant where they leap by its codes: its corner codes too.
+        let corners = match (leap_codes, self.octants, rays.first()) {
+            (Some(_), Some(coding), Some(ray)) => coding.octant_corners(self.octant(ray)),
+            _ => &[],
+        };
+        let leap = LeapContext { codes: leap_codes.unwrap_or(leap.codes), corners, ..*leap };
         let PacketScratch { rays: taken, index, results, lanes: st, out, walk, stream, queue, parked, handoff } =
             scratch;
         let mut walk_k = [0i32; WALKERS];

@@ -692,6 +692,10 @@ impl LeapLanes {
 pub(crate) struct LeapContext<'a> {
     /// Bricked codes, followed by at least 3 bytes of padding.
     pub codes: &'a [u8],
+    /// The bricks' corner codes for the octant the rays share ([`crate::accel::octant::corner_codes`],
+    /// padded by 3 bytes), by which [`walk_step`] leaps where they are set; empty where the walk
+    /// takes the cells' codes only.
+    pub corners: &'a [u8],
     pub brick_row: i32,
     pub brick_slice: i32,
     pub max: [f32; 3],
@@ -699,7 +703,8 @@ pub(crate) struct LeapContext<'a> {
 }
 
 /// Advances the rays of `live` (bit per lane, [`WALKERS`] lanes) through empty intervals, all at
-/// once, exactly as the scalar walker would (same positions, cells and leap lengths). A lane that
+/// once, exactly as the scalar walker would (same positions, cells and leap lengths), but for the
+/// leaps by corner codes where `ctx` has them ([`walk_step`]: the packets'). A lane that
 /// meets a sample not at the start of an empty interval hands it and its code to
 /// `stop(lane, k, Some(code))`, which walks what follows there and returns where the lane goes on
 /// and whether to call it again, or `None` when its ray stops walking. Once every lane that stopped
@@ -791,11 +796,8 @@ pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
             }
             any = true;
             // SAFETY: the caller pads the codes.
-            let (c, [p, cell]) = unsafe { cell_codes::<L>(ctx, &o[v], &d[v], k[v], live[v]) };
-            // An empty voxel at distance ≥ 1: codes 1 ..= 127.
-            let empty = L::and(L::ilt(L::isplat(0), c), L::ilt(c, L::isplat(128)));
+            let (c, empty, j) = unsafe { walk_step::<L>(ctx, &o[v], &d[v], k[v], live[v], &along[v], &down[v]) };
             // Next k = k + j + 1.
-            let j = leap_samples::<L>(c, &p, &cell, &along[v], &down[v]);
             stopped[v] = L::bits(L::and_not(live[v], empty));
             live[v] = L::and(live[v], empty);
             k[v] = L::iselect(live[v], L::iadd(k[v], L::iadd(j, one)), k[v]);
@@ -850,6 +852,56 @@ pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
     }
 }
 
+/// One step of the walker lanes `live` at samples `k` of the lines `(o, d)` (with their walkers'
+/// `along` and `down`): each lane's code, whether its cell is empty at a distance (codes 1 ..=
+/// 127), and how many samples after this one an empty cell's lane leaps over, as
+/// [`leap_samples`] counts them. Where `ctx` has corner codes, a lane in a brick whose corner
+/// code is set leaps by it, the distance along each axis being the code less the cell's offset
+/// from the brick's corner the ray's way ([`crate::accel::octant::corner_codes`]), and reads no
+/// cell code (its code is returned as 0; it is empty): the corner codes are 64 times smaller,
+/// so a walk far from material reads them from cache where the cells' codes are mostly read from
+/// memory.
+///
+/// # Safety
+/// Runs with `L`'s instruction set; `ctx.codes` and `ctx.corners` are padded by 3 bytes.
+#[inline(always)]
+unsafe fn walk_step<L: Lanes>(
+    ctx: &LeapContext,
+    o: &[L::F; 3],
+    d: &[L::F; 3],
+    k: L::I,
+    live: L::M,
+    along: &[L::F; 3],
+    down: &[L::M; 3],
+) -> (L::I, L::M, L::I) {
+    let (izero, three) = (L::isplat(0), L::isplat(3));
+    let (index, [p, cell], brick, i) = cell_index::<L>(ctx, o, d, k);
+    if !ctx.corners.is_empty() {
+        // Bricks are 64 bytes, so a brick's number is its offset / 64.
+        // SAFETY: clamped cells lie in the bricks; the caller pads the corner codes.
+        let corner = L::iand(unsafe { L::gather_bytes(ctx.corners, L::sar(brick, 6), live) }, L::isplat(0xff));
+        let far = L::and(live, L::ilt(izero, corner));
+        if L::bits(far) != 0 {
+            let mut dist = [L::splat(0.0); 3];
+            for a in 0..3 {
+                let w = L::iand(i[a], three);
+                dist[a] = L::to_float(L::isub(corner, L::iselect(down[a], L::isub(three, w), w)));
+            }
+            let j = leap_by::<L>(&dist, &p, &cell, along, down);
+            let near = L::and_not(live, far);
+            // SAFETY: as above; the caller pads the codes.
+            let c = L::iand(unsafe { L::gather_bytes(ctx.codes, index, near) }, L::isplat(0xff));
+            let empty = L::or(far, L::and(L::ilt(izero, c), L::ilt(c, L::isplat(128))));
+            let jc = leap_samples::<L>(c, &p, &cell, along, down);
+            return (c, empty, L::iselect(far, j, jc));
+        }
+    }
+    // SAFETY: as above.
+    let c = L::iand(unsafe { L::gather_bytes(ctx.codes, index, live) }, L::isplat(0xff));
+    let empty = L::and(L::ilt(izero, c), L::ilt(c, L::isplat(128)));
+    (c, empty, leap_samples::<L>(c, &p, &cell, along, down))
+}
+
 /// `Walker::leap` in the lanes: how many samples after the one at the clamped position `p` (in
 /// cells `cell`), whose code `c` is an empty distance, lie in empty cells at least: `max(min over
 /// the axes of d·along − (f + margin)·along, 0)`, `f` the position's fraction in its cell the way
@@ -859,10 +911,16 @@ pub(crate) unsafe fn leap_lanes<L: Lanes, const V: usize>(
 #[inline(always)]
 fn leap_samples<L: Lanes>(c: L::I, p: &[L::F; 3], cell: &[L::F; 3], along: &[L::F; 3], down: &[L::M; 3]) -> L::I {
     let dist = L::to_float(c);
-    let mut room = [dist; 3];
+    leap_by::<L>(&[dist; 3], p, cell, along, down)
+}
+
+/// [`leap_samples`] with a distance of its own along each axis.
+#[inline(always)]
+fn leap_by<L: Lanes>(dist: &[L::F; 3], p: &[L::F; 3], cell: &[L::F; 3], along: &[L::F; 3], down: &[L::M; 3]) -> L::I {
+    let mut room = *dist;
     for a in 0..3 {
         let f = L::select(down[a], L::sub(L::add(cell[a], L::splat(1.0)), p[a]), L::sub(p[a], cell[a]));
-        room[a] = L::sub(L::mul(dist, along[a]), L::mul(L::add(f, L::splat(LEAP_MARGIN)), along[a]));
+        room[a] = L::sub(L::mul(dist[a], along[a]), L::mul(L::add(f, L::splat(LEAP_MARGIN)), along[a]));
     }
     L::imax(L::to_int(L::min(L::min(room[0], room[1]), room[2])), L::isplat(0))
 }
@@ -881,6 +939,19 @@ unsafe fn cell_codes<L: Lanes>(
     k: L::I,
     live: L::M,
 ) -> (L::I, [[L::F; 3]; 2]) {
+    let (index, clamped, _, _) = cell_index::<L>(ctx, o, d, k);
+    // SAFETY: clamped cells index inside the bricks; the caller pads them by 3 bytes.
+    let codes = L::iand(unsafe { L::gather_bytes(ctx.codes, index, live) }, L::isplat(0xff));
+    (codes, clamped)
+}
+
+/// Where [`cell_index`] finds samples: each one's offset in the bricks, its position clamped and
+/// its cell (as floats), its brick's offset, and its cell.
+type CellIndex<L> = (<L as Lanes>::I, [[<L as Lanes>::F; 3]; 2], <L as Lanes>::I, [<L as Lanes>::I; 3]);
+
+/// The cells of samples `k` of the lines `(o, d)` as [`cell_codes`] takes them.
+#[inline(always)]
+fn cell_index<L: Lanes>(ctx: &LeapContext, o: &[L::F; 3], d: &[L::F; 3], k: L::I) -> CellIndex<L> {
     let three = L::isplat(3);
     let t = L::mul(L::to_float(k), L::splat(ctx.step));
     let mut i = [L::isplat(0); 3];
@@ -897,9 +968,7 @@ unsafe fn cell_codes<L: Lanes>(
         L::imul(L::sar(i[2], 2), L::isplat(ctx.brick_slice)),
     );
     let within = L::ior(L::ior(L::shl(L::iand(i[2], three), 4), L::shl(L::iand(i[1], three), 2)), L::iand(i[0], three));
-    // SAFETY: clamped cells index inside the bricks; the caller pads them by 3 bytes.
-    let codes = L::iand(unsafe { L::gather_bytes(ctx.codes, L::iadd(bricks, within), live) }, L::isplat(0xff));
-    (codes, [clamped, cell])
+    (L::iadd(bricks, within), [clamped, cell], bricks, i)
 }
 
 /// Samples whose codes [`codes_ahead`] reads at once.

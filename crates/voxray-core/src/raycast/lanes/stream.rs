@@ -16,7 +16,7 @@ use super::RayLine;
 #[cfg(target_arch = "x86_64")]
 use super::avx512::Avx512;
 #[cfg(target_arch = "x86_64")]
-use super::{Lanes, LeapContext, cell_codes, leap_samples};
+use super::{Lanes, LeapContext, walk_step};
 
 /// The rays waiting to walk, field by field, and where each one's walk stopped.
 #[derive(Clone, Debug, Default)]
@@ -136,9 +136,7 @@ pub(super) unsafe fn walk(ctx: &LeapContext, q: &mut WalkQueue, fetches: &mut u6
                 }
                 any = true;
                 // SAFETY: the caller pads the codes and vouches for the rays.
-                let (c, [p, cell]) = cell_codes::<Avx512>(ctx, &o[v], &d[v], k[v], live[v]);
-                let empty = Avx512::and(Avx512::ilt(izero, c), Avx512::ilt(c, Avx512::isplat(128)));
-                let j = leap_samples::<Avx512>(c, &p, &cell, &along[v], &down[v]);
+                let (_, empty, j) = walk_step::<Avx512>(ctx, &o[v], &d[v], k[v], live[v], &along[v], &down[v]);
                 let stopped = Avx512::and_not(live[v], empty);
                 live[v] = Avx512::and(live[v], empty);
                 k[v] = Avx512::iselect(live[v], Avx512::iadd(k[v], Avx512::iadd(j, one)), k[v]);
