@@ -73,7 +73,7 @@ impl Method {
 }
 
 /// Margin (in voxels) kept below the exact leap bound for the rounding of sample positions.
-const ROUNDING_MARGIN: f64 = 1e-3;
+pub(crate) const ROUNDING_MARGIN: f64 = 1e-3;
 
 /// [`ROUNDING_MARGIN`] as the leap's `f32` arithmetic takes it.
 pub(crate) const LEAP_MARGIN: f32 = 1e-3;
@@ -86,7 +86,8 @@ pub(crate) const STILL: f32 = 1e30;
 pub(crate) const FIXED: u32 = 16;
 
 /// `x` in the walker's fixed point, rounded down; steps below 2⁻²⁴ voxel count as that.
-fn fixed(x: f64) -> i64 {
+#[inline(always)]
+pub(crate) fn fixed(x: f64) -> i64 {
     // Non-negative (or NaN, giving 0), so truncation is the floor, without a libm call.
     (x.min((1u64 << 24) as f64) * (1u64 << FIXED) as f64) as i64
 }

@@ -17,7 +17,7 @@ use super::lanes::{
 };
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
-use crate::accel::intervals::{Interval, Method, WalkTerms, Walker};
+use crate::accel::intervals::{Interval, Method, ROUNDING_MARGIN, STILL, WalkTerms, Walker, fixed};
 use crate::accel::{Bricks, Encoder, empty_at_distance};
 use crate::camera::Ray;
 use crate::shade::{KernelLight, Shader, Shading};
@@ -116,6 +116,13 @@ enum Event {
     /// `fresh`: whether lane `from` is met here for the first time.
     Segments { from: u8, to: u8, fresh: bool },
 }
+
+/// Rays [`Kernel::locate_many`] takes at once: a vector of `f64` lanes.
+pub(crate) const LOCATE: usize = 8;
+
+/// A ray's first and last sample inside the volume, its line and its walker's terms; `None` where
+/// it misses the volume.
+type Located = Option<(i64, i64, RayLine, WalkTerms)>;
 
 /// Rays walked side by side by [`Kernel::cast_group`]: one per walker lane.
 pub(crate) const GROUP: usize = WALKERS;
@@ -785,6 +792,142 @@ impl<'a> Kernel<'a> {
         Some((k0, k1, line))
     }
 
+    /// [`Kernel::locate`] and the walker's terms ([`Walker::terms`]) of each ray of `rays` (at most
+    /// [`LOCATE`]) into `located`: in AVX-512 lanes where the kernel's path has them, else one ray
+    /// at a time, with the same bits either way.
+    fn locate_many(&self, rays: &[Ray], located: &mut [Located; LOCATE]) {
+        debug_assert!(rays.len() <= LOCATE);
+        #[cfg(target_arch = "x86_64")]
+        if self.simd == Simd::Avx512 {
+            // SAFETY: the path was resolved against the running CPU's features.
+            unsafe { self.locate_lanes(rays, located) };
+            return;
+        }
+        for (ray, out) in rays.iter().zip(located.iter_mut()) {
+            *out = self.locate(ray).map(|(k0, k1, line)| (k0, k1, line, Walker::terms(line.d * line.step)));
+        }
+    }
+
+    /// [`Kernel::locate_many`] in lanes: each lane performs [`Kernel::line`]'s, [`Kernel::sample_range`]'s
+    /// and [`Walker::terms`]'s IEEE operations in their order (the same bits, tested against them),
+    /// in loops over the rays that the compiler puts in AVX-512 lanes: the slab test's six
+    /// divisions and the terms' five are most of a ray's setup, one at a time.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn locate_lanes(&self, rays: &[Ray], located: &mut [Located; LOCATE]) {
+        const N: usize = LOCATE;
+        let n = rays.len().min(N);
+        if n == 0 {
+            return;
+        }
+        let (m, b) = self.index_from_scene;
+        let (mut ro, mut rd) = ([[0.0f64; N]; 3], [[0.0f64; N]; 3]);
+        let (mut t0, mut t1) = ([0.0f64; N], [0.0f64; N]);
+        // Lanes past the rays repeat the first (their results are not used).
+        for i in 0..N {
+            let r = &rays[if i < n { i } else { 0 }];
+            for a in 0..3 {
+                ro[a][i] = r.origin[a];
+                rd[a][i] = r.dir[a];
+            }
+            t0[i] = r.t_near;
+            t1[i] = r.t_far;
+        }
+        use std::arch::x86_64::*;
+        let (mut o, mut d) = ([[0.0f64; N]; 3], [[0.0f64; N]; 3]);
+        let (mut k0, mut k1) = ([0.0f64; N], [0.0f64; N]);
+        let mut s = [[0.0f32; N]; 3];
+        let mut along = [[0.0f32; N]; 3];
+        let (mut per_voxel, mut margin) = ([0.0f64; N], [0.0f64; N]);
+        let miss: u8;
+        // SAFETY: AVX-512F is enabled here; every load and store is of an array of 8 lanes.
+        unsafe {
+            let set = _mm512_set1_pd;
+            let zero = _mm512_setzero_pd();
+            let load = |a: &[f64; N]| _mm512_loadu_pd(a.as_ptr());
+            let r_o = [load(&ro[0]), load(&ro[1]), load(&ro[2])];
+            let r_d = [load(&rd[0]), load(&rd[1]), load(&rd[2])];
+            let (mut near_t, mut far_t) = (load(&t0), load(&t1));
+            let mut missed: __mmask8 = 0;
+            let mut dv = [zero; 3];
+            for a in 0..3 {
+                // `Kernel::line`: `DMat3::mul_vec3`'s sums, in its order, then the translation.
+                let sum = |v: &[__m512d; 3]| {
+                    let xy =
+                        _mm512_add_pd(_mm512_mul_pd(set(m.x_axis[a]), v[0]), _mm512_mul_pd(set(m.y_axis[a]), v[1]));
+                    _mm512_add_pd(xy, _mm512_mul_pd(set(m.z_axis[a]), v[2]))
+                };
+                let oa = _mm512_add_pd(sum(&r_o), set(b[a]));
+                let da = sum(&r_d);
+                _mm512_storeu_pd(o[a].as_mut_ptr(), oa);
+                _mm512_storeu_pd(d[a].as_mut_ptr(), da);
+                dv[a] = da;
+                // `Kernel::sample_range`'s slab test, its branches as masks. (Max and min differ
+                // from `f64::max` and `min` only for NaN, which no lane that uses them holds, and
+                // in the sign of a zero, which no sample index sees.)
+                let hi = set(self.extent[a]);
+                let still = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(_mm512_abs_pd(da), set(1e-300));
+                let ta = _mm512_div_pd(_mm512_sub_pd(zero, oa), da);
+                let tb = _mm512_div_pd(_mm512_sub_pd(hi, oa), da);
+                let swap = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(ta, tb);
+                let near = _mm512_mask_blend_pd(swap, ta, tb);
+                let far = _mm512_mask_blend_pd(swap, tb, ta);
+                let outside = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(oa, zero) | _mm512_cmp_pd_mask::<_CMP_GT_OQ>(oa, hi);
+                missed |= still & outside;
+                near_t = _mm512_mask_max_pd(near_t, !still, near_t, near);
+                far_t = _mm512_mask_min_pd(far_t, !still, far_t, far);
+            }
+            let step = set(self.step);
+            let floor = |x| _mm512_roundscale_pd::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(x);
+            let first = _mm512_sub_pd(zero, floor(_mm512_div_pd(_mm512_sub_pd(zero, near_t), step)));
+            let last = floor(_mm512_div_pd(far_t, step));
+            let finite = |x| _mm512_cmp_pd_mask::<_CMP_LT_OQ>(_mm512_abs_pd(x), set(f64::INFINITY));
+            let ordered =
+                _mm512_cmp_pd_mask::<_CMP_LE_OQ>(near_t, far_t) & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(first, last);
+            missed |= !(ordered & finite(first) & finite(last));
+            miss = missed;
+            _mm512_storeu_pd(k0.as_mut_ptr(), first);
+            _mm512_storeu_pd(k1.as_mut_ptr(), last);
+            // `Walker::terms` of the step in index space, `line.d * line.step` in `f32`.
+            let step32 = _mm256_set1_ps(self.step as f32);
+            let sign = _mm256_set1_ps(-0.0);
+            let still = _mm256_set1_ps(STILL);
+            let mut longest = _mm256_setzero_ps();
+            for a in (0..3).rev() {
+                let sa = _mm256_mul_ps(_mm512_cvtpd_ps(dv[a]), step32);
+                _mm256_storeu_ps(s[a].as_mut_ptr(), sa);
+                let x = _mm256_andnot_ps(sign, sa);
+                let inverse = _mm256_min_ps(_mm256_div_ps(_mm256_set1_ps(1.0), x), still);
+                let moving = _mm256_cmp_ps::<_CMP_GT_OQ>(x, _mm256_setzero_ps());
+                _mm256_storeu_ps(along[a].as_mut_ptr(), _mm256_blendv_ps(still, inverse, moving));
+                // `max_element`: x.max(y.max(z)), taken from z.
+                longest = if a == 2 { x } else { _mm256_max_ps(x, longest) };
+            }
+            let longest = _mm512_cvtps_pd(longest);
+            _mm512_storeu_pd(per_voxel.as_mut_ptr(), _mm512_div_pd(set(1.0), longest));
+            _mm512_storeu_pd(margin.as_mut_ptr(), _mm512_div_pd(set(ROUNDING_MARGIN), longest));
+        }
+        let miss: [bool; N] = std::array::from_fn(|i| miss >> i & 1 == 1);
+        for i in 0..n {
+            located[i] = (!miss[i]).then(|| {
+                let line = RayLine {
+                    o: glam::Vec3::new(o[0][i] as f32, o[1][i] as f32, o[2][i] as f32),
+                    d: glam::Vec3::new(d[0][i] as f32, d[1][i] as f32, d[2][i] as f32),
+                    o_scene: rays[i].origin.as_vec3(),
+                    d_scene: rays[i].dir.as_vec3(),
+                    step: self.step as f32,
+                };
+                let terms = WalkTerms {
+                    along: [along[0][i], along[1][i], along[2][i]],
+                    down: [s[0][i] < 0.0, s[1][i] < 0.0, s[2][i] < 0.0],
+                    per_voxel: fixed(per_voxel[i]),
+                    margin: fixed(margin[i]) + 1,
+                };
+                (k0[i] as i64, k1[i] as i64, line, terms)
+            });
+        }
+    }
+
     /// The leap codes of the octant every ray of `rays` lies in (their index-space directions'
     /// signs agree), for the accelerated methods; `None` where they do not agree or no walk reads
     /// codes (the coding's own codes then serve).
@@ -1163,14 +1306,18 @@ impl<'a> Kernel<'a> {
         let mut walk_k = [0i32; WALKERS];
         taken.clear();
         index.clear();
-        for (g, ray) in rays.iter().enumerate() {
+        let mut located = [None; LOCATE];
+        for g in 0..rays.len() {
             stats.rays += 1;
-            let Some((k0, k1, line)) = self.locate(ray) else {
+            if g % LOCATE == 0 {
+                self.locate_many(&rays[g..(g + LOCATE).min(rays.len())], &mut located);
+            }
+            let Some((k0, k1, line, terms)) = located[g % LOCATE] else {
                 pixels[g] = self.miss();
                 continue;
             };
             stats.rays_hit += 1;
-            let WalkTerms { along, down, per_voxel, margin } = Walker::terms(line.d * line.step);
+            let WalkTerms { along, down, per_voxel, margin } = terms;
             // Lane arithmetic is 32-bit (as for the walker lanes of `cast_group`), and so are the
             // dense runs' fixed-point counts; the scalar loop takes any other ray.
             if along.iter().any(|&s| s < 128.0) && k0 >= 0 && k1 < 1 << 30 && per_voxel < (1 << 31) / 128 {
@@ -1652,6 +1799,83 @@ mod tests {
         let before = acc.color;
         acc.add_shaded(0.9, Vec3A::ONE);
         assert_eq!((acc.color, acc.transparency), (before, 0.0));
+    }
+
+    /// The rays' setup in AVX-512 lanes has the scalar setup's bits: sample ranges, lines and
+    /// walker terms, for rays through, along the faces of, beside and parallel to the axes of a
+    /// placed volume (rotated, anisotropic), every count of rays a call takes.
+    #[test]
+    fn located_in_lanes_as_one_at_a_time() {
+        if !Simd::Avx512.available() {
+            eprintln!("skipped: this CPU has no AVX-512");
+            return;
+        }
+        let dims = [9, 6, 13];
+        let n: usize = dims.iter().product();
+        let o =
+            OpacityVolume::from_parts(dims, vec![1000; n], VoxelColor::ByOpacity { semi: [1.0; 3], opaque: [1.0; 3] });
+        let v = crate::Volume::from_scalars(dims, crate::Scalars::U8(vec![0; n])).unwrap();
+        let mut geometry = v.geometry();
+        geometry.world_from_index = glam::DMat3::from_diagonal(glam::DVec3::new(0.7, 1.3, 0.9));
+        geometry.origin = glam::DVec3::new(-3.0, 2.0, 1.0);
+        let placement = Placement { rotate_deg: [20.0, -35.0, 50.0], ..Placement::default() };
+        let mut x = 12345u32;
+        let mut rnd = move || {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            x as f64 / u32::MAX as f64
+        };
+        for rotated in [false, true] {
+            let place = if rotated { placement } else { Placement::default() };
+            let settings = super::super::RenderSettings { simd: Simd::Avx512, ..Default::default() };
+            let scene = Scene::new(&o, &geometry, &place, &[], &Material::default(), settings);
+            let k = Kernel::new(&scene);
+            let c = scene.center();
+            let r = scene.radius();
+            let mut rays = Vec::new();
+            for i in 0..2000 {
+                let origin = c + glam::DVec3::new(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5) * (4.0 * r);
+                let target = c + glam::DVec3::new(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5) * (1.5 * r);
+                let mut dir = (target - origin).normalize();
+                // Some directions along the axes and the box's faces.
+                match i % 7 {
+                    0 => dir = glam::DVec3::new(dir.x, 0.0, 0.0).normalize_or(glam::DVec3::X),
+                    1 => dir = glam::DVec3::new(0.0, dir.y, dir.z).normalize_or(glam::DVec3::Y),
+                    _ => {}
+                }
+                rays.push(Ray { origin, dir, t_near: if i % 5 == 0 { rnd() * r } else { 0.0 }, t_far: f64::INFINITY });
+            }
+            let (mut hits, mut lanes) = (0, [None; LOCATE]);
+            for count in 1..=LOCATE {
+                for chunk in rays.chunks(count) {
+                    // SAFETY: AVX-512 is available (checked above).
+                    unsafe { k.locate_lanes(chunk, &mut lanes) };
+                    for (ray, got) in chunk.iter().zip(&lanes) {
+                        let want =
+                            k.locate(ray).map(|(k0, k1, line)| (k0, k1, line, Walker::terms(line.d * line.step)));
+                        let bits = |l: &Located| {
+                            l.map(|(k0, k1, line, t)| {
+                                let f = |v: Vec3| v.to_array().map(f32::to_bits);
+                                (
+                                    k0,
+                                    k1,
+                                    [f(line.o), f(line.d), f(line.o_scene), f(line.d_scene)],
+                                    line.step.to_bits(),
+                                    t.along.map(f32::to_bits),
+                                    t.down,
+                                    t.per_voxel,
+                                    t.margin,
+                                )
+                            })
+                        };
+                        assert_eq!(bits(got), bits(&want), "ray {ray:?}");
+                        hits += want.is_some() as usize;
+                    }
+                }
+            }
+            assert!(hits > 2000 && hits < 2000 * LOCATE, "{hits} rays hit");
+        }
     }
 
     /// Each lane of each SIMD path equals the scalar sample field by field, at random positions
