@@ -810,8 +810,8 @@ impl<'a> Kernel<'a> {
 
     /// [`Kernel::locate_many`] in lanes: each lane performs [`Kernel::line`]'s, [`Kernel::sample_range`]'s
     /// and [`Walker::terms`]'s IEEE operations in their order (the same bits, tested against them),
-    /// in loops over the rays that the compiler puts in AVX-512 lanes: the slab test's six
-    /// divisions and the terms' five are most of a ray's setup, one at a time.
+    /// in AVX-512 vectors of eight `f64` lanes (eight `f32` for the terms' steps): the slab test's
+    /// six divisions and the terms' five are most of a ray's setup, one at a time.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     fn locate_lanes(&self, rays: &[Ray], located: &mut [Located; LOCATE]) {
