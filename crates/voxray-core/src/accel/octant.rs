@@ -195,6 +195,23 @@ mod tests {
             .collect()
     }
 
+    /// The coding of a volume of `dims` voxels, each non-empty with probability `live`.
+    fn random_coding(dims: [usize; 3], live: f64, seed: u64, encoder: crate::accel::Encoder) -> crate::accel::Coding {
+        let mut rng = seed;
+        let op: Vec<u16> = (0..dims.iter().product::<usize>())
+            .map(|_| {
+                rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                if ((rng >> 33) as f64 / (1u64 << 31) as f64) < live { 1000 } else { 0 }
+            })
+            .collect();
+        let o = crate::transfer::OpacityVolume::from_parts(
+            dims,
+            op,
+            crate::transfer::VoxelColor::ByOpacity { semi: [1.0; 3], opaque: [1.0; 3] },
+        );
+        crate::accel::Coding::build(&o, encoder, 0.015)
+    }
+
     fn coding_of(dims: [usize; 3], live: &[[usize; 3]]) -> crate::accel::Coding {
         let mut op = vec![0u16; dims.iter().product()];
         for &[x, y, z] in live {
@@ -239,15 +256,7 @@ mod tests {
             nx in 1usize..19, ny in 1usize..11, nz in 1usize..11, live in 0.0f64..0.06, seed in any::<u64>(), octant in 0usize..8,
         ) {
             let dims = [nx, ny, nz];
-            let n = nx * ny * nz;
-            let mut rng = seed;
-            let op: Vec<u16> = (0..n).map(|_| {
-                rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                if ((rng >> 33) as f64 / (1u64 << 31) as f64) < live { 1000 } else { 0 }
-            }).collect();
-            let o = crate::transfer::OpacityVolume::from_parts(
-                dims, op, crate::transfer::VoxelColor::ByOpacity { semi: [1.0; 3], opaque: [1.0; 3] });
-            let coding = crate::accel::Coding::build(&o, crate::accel::Encoder::None, 0.015);
+            let coding = random_coding(dims, live, seed, crate::accel::Encoder::None);
             let (bricked, bricks) = coding.bricked();
             let oct = octant_codes(bricked, bricks, dims, octant);
             let corners = corner_codes(&oct, bricks, dims, octant);
@@ -288,15 +297,7 @@ mod tests {
             nx in 1usize..19, ny in 1usize..9, nz in 1usize..9, live in 0.0f64..0.3, seed in any::<u64>(), octant in 0usize..8,
         ) {
             let dims = [nx, ny, nz];
-            let n = nx * ny * nz;
-            let mut rng = seed;
-            let op: Vec<u16> = (0..n).map(|_| {
-                rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                if ((rng >> 33) as f64 / (1u64 << 31) as f64) < live { 1000 } else { 0 }
-            }).collect();
-            let o = crate::transfer::OpacityVolume::from_parts(
-                dims, op, crate::transfer::VoxelColor::ByOpacity { semi: [1.0; 3], opaque: [1.0; 3] });
-            let coding = crate::accel::Coding::build(&o, crate::accel::Encoder::Taylor, 0.015);
+            let coding = random_coding(dims, live, seed, crate::accel::Encoder::Taylor);
             let codes = coding.linear_codes();
             let (bricked, bricks) = coding.bricked();
             let got = octant_codes(bricked, bricks, dims, octant);
