@@ -1,4 +1,4 @@
-//! Rays walked through empty cells as a stream through AVX-512 lanes: a lane whose ray meets a
+//! Rays walked through empty cells as a stream through AVX-512 lanes (two vectors of 16): a lane whose ray meets a
 //! live cell, or leaves the volume, takes the next ray waiting at once, so the lanes stay full
 //! while rays wait. [`super::leap`] walks chunks of rays, each until the last of them stops, and a
 //! chunk's lanes idle as its rays stop (A-semi's keep 6 of 16 lanes a step busy); the walk's
@@ -70,9 +70,11 @@ impl WalkQueue {
     }
 }
 
-/// Vectors of 16 lanes stepped in turn, so that their reads are in flight together.
+/// Vectors of 16 lanes stepped in turn, so that their reads are in flight together: two, whose
+/// state stays in the registers (four, as the chunks have, measured 1–2 % slower: their state
+/// spills, and a full stream has reads enough in flight).
 #[cfg(target_arch = "x86_64")]
-const V: usize = 4;
+const V: usize = 2;
 
 /// Walks every queued ray through empty cells from its sample, as [`super::leap`] does, and sets
 /// [`WalkQueue::met`]. Adds the empty intervals taken to `fetches`.
