@@ -177,6 +177,68 @@ impl PixelRays {
         self.near
     }
 
+    /// The rays of row `py` through the pixels `xs`, appended to `out`: [`PixelRays::ray`] of each,
+    /// with the same bits, eight at a time in AVX-512 lanes where the CPU has them (perspective).
+    pub fn rays_of_row(&self, py: usize, xs: &[usize], out: &mut Vec<Ray>) {
+        #[cfg(target_arch = "x86_64")]
+        if self.perspective && std::arch::is_x86_feature_detected!("avx512f") {
+            for chunk in xs.chunks(8) {
+                // SAFETY: the CPU has AVX-512F (checked above).
+                unsafe { self.rays_in_lanes(py, chunk, out) };
+            }
+            return;
+        }
+        out.extend(xs.iter().map(|&x| self.ray(x, py)));
+    }
+
+    /// [`PixelRays::rays_of_row`] for up to 8 pixels of a perspective camera: each lane performs
+    /// [`PixelRays::ray`]'s IEEE operations in their order (glam's sums and its `normalize`, a
+    /// square root and a reciprocal), so the same bits.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn rays_in_lanes(&self, py: usize, xs: &[usize], out: &mut Vec<Ray>) {
+        use std::arch::x86_64::*;
+        let n = xs.len().min(8);
+        let px: [f64; 8] = std::array::from_fn(|i| xs[if i < n { i } else { 0 }] as f64);
+        let (f, right, up, h) = (self.forward, self.right, self.up, self.half);
+        let sy = 1.0 - ((py as f64 + 0.5) / self.height) * 2.0;
+        let (mut dir, mut t_near, mut t_far) = ([[0.0f64; 8]; 3], [0.0f64; 8], [0.0f64; 8]);
+        // SAFETY: AVX-512F is enabled here; every store is of an array of 8 lanes.
+        unsafe {
+            let set = _mm512_set1_pd;
+            let x = _mm512_loadu_pd(px.as_ptr());
+            let sx = _mm512_sub_pd(
+                _mm512_mul_pd(_mm512_div_pd(_mm512_add_pd(x, set(0.5)), set(self.width)), set(2.0)),
+                set(1.0),
+            );
+            let across = _mm512_mul_pd(_mm512_mul_pd(sx, set(h)), set(self.aspect));
+            let d: [__m512d; 3] = std::array::from_fn(|a| {
+                _mm512_add_pd(_mm512_add_pd(set(f[a]), _mm512_mul_pd(set(right[a]), across)), set(up[a] * (sy * h)))
+            });
+            let dot = |u: &[__m512d; 3], v: &[__m512d; 3]| {
+                _mm512_add_pd(
+                    _mm512_add_pd(_mm512_mul_pd(u[0], v[0]), _mm512_mul_pd(u[1], v[1])),
+                    _mm512_mul_pd(u[2], v[2]),
+                )
+            };
+            let recip = _mm512_div_pd(set(1.0), _mm512_sqrt_pd(dot(&d, &d)));
+            let unit: [__m512d; 3] = std::array::from_fn(|a| _mm512_mul_pd(d[a], recip));
+            // `f64::max` with a constant: a NaN takes the constant either way.
+            let cos = _mm512_max_pd(dot(&unit, &[set(f.x), set(f.y), set(f.z)]), set(1e-12));
+            for a in 0..3 {
+                _mm512_storeu_pd(dir[a].as_mut_ptr(), unit[a]);
+            }
+            _mm512_storeu_pd(t_near.as_mut_ptr(), _mm512_div_pd(set(self.near), cos));
+            _mm512_storeu_pd(t_far.as_mut_ptr(), _mm512_div_pd(set(self.far), cos));
+        }
+        out.extend((0..n).map(|i| Ray {
+            origin: self.eye,
+            dir: DVec3::new(dir[0][i], dir[1][i], dir[2][i]),
+            t_near: t_near[i],
+            t_far: t_far[i],
+        }));
+    }
+
     /// The ray through pixel centre `(px + 0.5, py + 0.5)` (row 0 at the top), with its clipping
     /// range `[t_near, t_far]` along it.
     pub fn ray(&self, px: usize, py: usize) -> Ray {
@@ -288,6 +350,41 @@ impl Placement {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A row's rays in lanes are [`PixelRays::ray`]'s, bit for bit, for cameras from many sides,
+    /// fields of view and image shapes, clipped or not, every run of pixels a call takes.
+    #[test]
+    fn rays_of_a_row_are_the_pixels_rays() {
+        let bits = |r: &Ray| {
+            (
+                r.origin.to_array().map(f64::to_bits),
+                r.dir.to_array().map(f64::to_bits),
+                r.t_near.to_bits(),
+                r.t_far.to_bits(),
+            )
+        };
+        for (k, (az, el, fov)) in
+            [(30.0, 20.0, 30.0), (200.0, -70.0, 60.0), (91.0, 89.0, 5.0), (0.0, 0.0, 120.0)].into_iter().enumerate()
+        {
+            let mut cam =
+                Camera::orbit(DVec3::new(1.0, -2.0, 0.5), 7.0, az, el, 1.0, Projection::Perspective { fov_y_deg: fov });
+            if k % 2 == 1 {
+                cam.near = 3.0;
+                cam.far = 12.5;
+            }
+            let (w, h) = (37 + k * 10, 23 + k * 7);
+            let pixels = cam.pixels(w, h);
+            for y in 0..h {
+                let xs: Vec<usize> = (0..w).filter(|x| (x + y) % (k + 1) != 1).collect();
+                let mut got = Vec::new();
+                pixels.rays_of_row(y, &xs, &mut got);
+                assert_eq!(got.len(), xs.len());
+                for (&x, r) in xs.iter().zip(&got) {
+                    assert_eq!(bits(r), bits(&pixels.ray(x, y)), "pixel ({x}, {y}), camera {k}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn orbit_fills_ninety_percent() {

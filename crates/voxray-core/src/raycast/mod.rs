@@ -595,16 +595,17 @@ fn band_groups(
     };
     let mut rays = Vec::with_capacity(march::GROUP);
     let mut at = Vec::with_capacity(march::GROUP);
+    let mut xs = Vec::with_capacity(TILE);
     let mut x = first;
     while x < last {
         let end = (x - x % TILE + TILE).min(last);
         rays.clear();
         at.clear();
         for (y, [a, b]) in rows() {
-            for x in (a.max(x)..b.min(end)).filter(|&x| occupied.is_none_or(|o| o.has(x, y))) {
-                rays.push(pixels.ray(x, y));
-                at.push((y, x));
-            }
+            xs.clear();
+            xs.extend((a.max(x)..b.min(end)).filter(|&x| occupied.is_none_or(|o| o.has(x, y))));
+            pixels.rays_of_row(y, &xs, &mut rays);
+            at.extend(xs.iter().map(|&x| (y, x)));
         }
         if !rays.is_empty() {
             each(&rays, &at);
