@@ -1,13 +1,14 @@
-//! Rays walked through empty cells as a stream through AVX-512 lanes (two vectors of 16): a lane whose ray meets a
-//! live cell, or leaves the volume, takes the next ray waiting at once, so the lanes stay full
-//! while rays wait. [`super::leap`] walks chunks of rays, each until the last of them stops, and a
+//! Rays walked through empty cells as a stream through AVX-512 lanes (two vectors of 16): a lane
+//! whose ray meets a live cell, or leaves the volume, takes the next ray waiting at once, so the
+//! lanes stay full while rays wait. [`super::leap`] walks chunks of rays, each until the last of them stops, and a
 //! chunk's lanes idle as its rays stop (A-semi's keep 6 of 16 lanes a step busy); the walk's
 //! chain of reads, not the lanes' work, sets the pace of a step, so idle lanes are steps lost.
 //!
 //! Rays come in by expand-loads from the queue's fields (written before the walk, so no load
 //! waits for a store in flight, which is what lost a walker refilled by scalar stores) and leave
 //! by a scatter of the sample each stopped at to its place in the queue. Each lane steps its ray
-//! exactly as [`super::leap`]'s lanes do (the same positions, cells, codes and leap lengths).
+//! exactly as [`super::leap`]'s lanes do ([`super::walk_step`]: the same positions, cells, codes,
+//! corner codes and leap lengths).
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
