@@ -114,6 +114,10 @@ impl Camera {
             perspective: matches!(self.projection, Projection::Perspective { .. }),
             near: self.near.max(0.0),
             far: self.far,
+            #[cfg(target_arch = "x86_64")]
+            avx512: std::arch::is_x86_feature_detected!("avx512f"),
+            #[cfg(not(target_arch = "x86_64"))]
+            avx512: false,
         }
     }
 }
@@ -133,6 +137,8 @@ pub struct PixelRays {
     perspective: bool,
     near: f64,
     far: f64,
+    /// Whether the CPU has AVX-512F, for [`PixelRays::rays_of_row`] (asked once per image).
+    avx512: bool,
 }
 
 impl PixelRays {
@@ -181,7 +187,7 @@ impl PixelRays {
     /// with the same bits, eight at a time in AVX-512 lanes where the CPU has them (perspective).
     pub fn rays_of_row(&self, py: usize, xs: &[usize], out: &mut Vec<Ray>) {
         #[cfg(target_arch = "x86_64")]
-        if self.perspective && std::arch::is_x86_feature_detected!("avx512f") {
+        if self.perspective && self.avx512 {
             for chunk in xs.chunks(8) {
                 // SAFETY: the CPU has AVX-512F (checked above).
                 unsafe { self.rays_in_lanes(py, chunk, out) };

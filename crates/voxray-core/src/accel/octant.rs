@@ -250,7 +250,7 @@ mod tests {
 
         /// A brick's corner code empties, from each of its cells, every cell the octant's rays can
         /// reach while each coordinate moves less than the code less the cell's offset from the
-        /// whole brick's corner; and it is set wherever the corner's own code reaches 4.
+        /// whole brick's corner; and where every cell is empty, every brick's code is set.
         #[test]
         fn corner_codes_empty_what_their_leaps_cross(
             nx in 1usize..19, ny in 1usize..11, nz in 1usize..11, live in 0.0f64..0.06, seed in any::<u64>(), octant in 0usize..8,
@@ -284,9 +284,9 @@ mod tests {
                     }
                 }}}
             }}}
-            // Where every cell is empty, every whole brick is set.
-            if linear.iter().all(|&c| empty_at_distance(c)) && nx >= 4 {
-                prop_assert!(set > 0);
+            // Where every cell is empty, every brick is set (its corner's cube reaches the cap).
+            if linear.iter().all(|&c| empty_at_distance(c)) {
+                prop_assert_eq!(set, nx * ny * nz);
             }
         }
 

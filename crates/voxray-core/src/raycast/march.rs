@@ -34,6 +34,15 @@ impl OpacityCorrection {
     pub fn new(step: f64, reference: f64) -> Self {
         OpacityCorrection { exponent: (step / reference) as f32 }
     }
+    /// Whether the SIMD lanes weigh samples with this correction, the only ones they compute
+    /// exactly: `Some(true)` for the exponent ½, `Some(false)` for 1, else `None`.
+    pub fn lanes_weigh(&self) -> Option<bool> {
+        match self.exponent {
+            0.5 => Some(true),
+            1.0 => Some(false),
+            _ => None,
+        }
+    }
     #[inline]
     pub fn apply(&self, alpha: f32) -> f32 {
         if alpha >= 1.0 {
@@ -546,13 +555,9 @@ impl<'a> Kernel<'a> {
             background: Vec3::new(s.background[0] as f32, s.background[1] as f32, s.background[2] as f32),
             simd,
             join: lanes.is_some() && simd == Simd::Avx512,
-            weigh: match (&lanes, correction.exponent) {
-                (Some(_), 0.5) => Some(true),
-                (Some(_), 1.0) => Some(false),
-                _ => None,
-            },
-            seg_tint: match (&lanes, correction.exponent) {
-                (Some(ctx), 0.5 | 1.0) if s.segments == SegmentMode::Loop && s.method == Method::New => ctx.tint,
+            weigh: lanes.as_ref().and(correction.lanes_weigh()),
+            seg_tint: match (&lanes, correction.lanes_weigh()) {
+                (Some(ctx), Some(_)) if s.segments == SegmentMode::Loop && s.method == Method::New => ctx.tint,
                 _ => None,
             },
             lanes,

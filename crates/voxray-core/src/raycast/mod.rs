@@ -134,9 +134,8 @@ impl RenderSettings {
     /// settings only, not the SIMD path nor [`RenderSettings::packets`], so that every path renders
     /// the same bytes.
     pub fn minimum_run(&self) -> u32 {
-        // In the kernel's own precision (`OpacityCorrection`).
-        let exponent = (self.step / self.reference_step) as f32;
-        self.dense_run.unwrap_or(if exponent == 0.5 || exponent == 1.0 { PACKET_DENSE_RUN } else { BATCH_DENSE_RUN })
+        let packets = march::OpacityCorrection::new(self.step, self.reference_step).lanes_weigh().is_some();
+        self.dense_run.unwrap_or(if packets { PACKET_DENSE_RUN } else { BATCH_DENSE_RUN })
     }
 }
 

@@ -1,8 +1,9 @@
 //! Rays walked through empty cells as a stream through AVX-512 lanes (two vectors of 16): a lane
 //! whose ray meets a live cell, or leaves the volume, takes the next ray waiting at once, so the
-//! lanes stay full while rays wait. [`super::leap`] walks chunks of rays, each until the last of them stops, and a
-//! chunk's lanes idle as its rays stop (A-semi's keep 6 of 16 lanes a step busy); the walk's
-//! chain of reads, not the lanes' work, sets the pace of a step, so idle lanes are steps lost.
+//! lanes stay full while rays wait. [`super::leap`] walks chunks of rays, each until the last of
+//! them stops, and a chunk's lanes idle as its rays stop (A-semi's keep 6 of 16 lanes a step
+//! busy); the walk's chain of reads, not the lanes' work, sets the pace of a step, so idle lanes
+//! are steps lost.
 //!
 //! Rays come in by expand-loads from the queue's fields (written before the walk, so no load
 //! waits for a store in flight, which is what lost a walker refilled by scalar stores) and leave
@@ -99,7 +100,6 @@ pub(super) unsafe fn walk(ctx: &LeapContext, q: &mut WalkQueue, fetches: &mut u6
         let mut o = [[zero; 3]; V];
         let mut d = [[zero; 3]; V];
         let mut along = [[zero; 3]; V];
-        let mut down_i = [[izero; 3]; V];
         let mut down = [[0 as __mmask16; 3]; V];
         let mut k = [izero; V];
         let mut end = [izero; V];
@@ -121,8 +121,9 @@ pub(super) unsafe fn walk(ctx: &LeapContext, q: &mut WalkQueue, fetches: &mut u6
                     o[v][a] = _mm512_mask_expandloadu_ps(o[v][a], m, q.o[a].as_ptr().add(next));
                     d[v][a] = _mm512_mask_expandloadu_ps(d[v][a], m, q.d[a].as_ptr().add(next));
                     along[v][a] = _mm512_mask_expandloadu_ps(along[v][a], m, q.along[a].as_ptr().add(next));
-                    down_i[v][a] = _mm512_mask_expandloadu_epi32(down_i[v][a], m, q.down[a].as_ptr().add(next).cast());
-                    down[v][a] = Avx512::ilt(down_i[v][a], izero);
+                    // The new lanes' axes down (their −1s), the other lanes' as they were.
+                    let taken = _mm512_maskz_expandloadu_epi32(m, q.down[a].as_ptr().add(next).cast());
+                    down[v][a] = (down[v][a] & !m) | Avx512::ilt(taken, izero);
                 }
                 k[v] = _mm512_mask_expandloadu_epi32(k[v], m, q.k.as_ptr().add(next).cast());
                 end[v] = _mm512_mask_expandloadu_epi32(end[v], m, q.end.as_ptr().add(next).cast());
