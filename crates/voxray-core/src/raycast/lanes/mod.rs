@@ -1041,6 +1041,79 @@ struct Trilinear<L: Lanes> {
 /// `dims` voxels.
 #[inline(always)]
 unsafe fn trilinear<L: Lanes>(ctx: &LaneContext, q: [L::F; 3], active: L::M) -> Trilinear<L> {
+    let cell = locate_cell::<L>(ctx, q);
+    let v = ctx.opacity;
+    let (rows, next_x) = (cell.rows, cell.has_next[0]);
+    // SAFETY: the rows are clamped cell corners; see `locate_cell`.
+    let corners = unsafe {
+        [
+            L::gather_corner(v, rows[0], next_x, active),
+            L::gather_corner(v, rows[1], next_x, active),
+            L::gather_corner(v, rows[2], next_x, active),
+            L::gather_corner(v, rows[3], next_x, active),
+        ]
+    };
+    interpolate::<L>(cell, corners)
+}
+
+/// [`trilinear`] reading each of the cell's four rows whole, `V(−1 … 2, dy, dz)` (one 64-bit
+/// gather a lane), in the lanes of interior cells: the rows' inner voxels are the corners and
+/// their outer ones the gradient's x layers −1 and 2, returned beside the cell. Lanes in border
+/// cells read their corners as `trilinear` does (their outer voxels are 0 and unused). Eight
+/// gathers a vector where the corners and the x layers took four of 32 bits and eight of 64; for
+/// the packets, whose samples lie in material, where an unlit vector (which stops before the
+/// gradient and reads only its corners otherwise) is rare.
+///
+/// # Safety
+/// As [`trilinear`].
+#[inline(always)]
+unsafe fn trilinear_by_rows<L: Lanes>(ctx: &LaneContext, q: [L::F; 3], active: L::M) -> (Trilinear<L>, OuterVoxels<L>) {
+    let cell = locate_cell::<L>(ctx, q);
+    let v = ctx.opacity;
+    let inner = L::and(active, interior_cells::<L>(ctx, &cell.i));
+    let back = L::isplat(-1);
+    // SAFETY: an interior cell's rows lie a voxel inside the x faces, so V(−1 … 2) is in the volume.
+    let quads = cell.rows.map(|row| unsafe { L::gather_quad(v, L::iadd(row, back), inner) });
+    let mut corners = quads.map(|[_, a, b, _]| (a, b));
+    let edge = L::and_not(active, inner);
+    if L::bits(edge) != 0 {
+        for (c, &row) in corners.iter_mut().zip(&cell.rows) {
+            // SAFETY: as in `trilinear`.
+            let (a, b) = unsafe { L::gather_corner(v, row, cell.has_next[0], edge) };
+            *c = (L::select(edge, a, c.0), L::select(edge, b, c.1));
+        }
+    }
+    (interpolate::<L>(cell, corners), quads.map(|[m, _, _, p]| (m, p)))
+}
+
+/// The voxels `V(−1, dy, dz)` and `V(2, dy, dz)` of a cell's four rows, in `rows` order.
+type OuterVoxels<L> = [(<L as Lanes>::F, <L as Lanes>::F); 4];
+
+/// The lanes whose cells `i` are interior (`0 < i < dims − 2` along every axis), where the
+/// gradient's taps one voxel below and two above lie inside the volume.
+#[inline(always)]
+fn interior_cells<L: Lanes>(ctx: &LaneContext, i: &[L::I; 3]) -> L::M {
+    let mut inside = L::from_bits(u32::MAX);
+    for (&i, &n) in i.iter().zip(&ctx.dims) {
+        inside = L::and(inside, L::and(L::ilt(L::isplat(0), i), L::ilt(L::iadd(i, L::isplat(2)), L::isplat(n))));
+    }
+    inside
+}
+
+/// Where a sample's cell lies ([`trilinear`] before its reads).
+struct Cell<L: Lanes> {
+    i: [L::I; 3],
+    f: [L::F; 3],
+    has_next: [L::M; 3],
+    base: L::I,
+    rows: [L::I; 4],
+}
+
+/// The cell of positions `q`, as `Sampler::cell` takes it: clamped, its first voxel, and its rows.
+/// A lane without an x neighbour sits on the far x face, so its row index is at least 1 (dims ≥ 4)
+/// and the pair ending there exists.
+#[inline(always)]
+fn locate_cell<L: Lanes>(ctx: &LaneContext, q: [L::F; 3]) -> Cell<L> {
     let zero = L::splat(0.0);
     let mut p = [zero; 3];
     let mut f = [zero; 3];
@@ -1058,19 +1131,15 @@ unsafe fn trilinear<L: Lanes>(ctx: &LaneContext, q: [L::F; 3], active: L::M) -> 
     let zi = L::isplat(0);
     let dy = L::iselect(has_next[1], sy, zi);
     let dz = L::iselect(has_next[2], sz, zi);
-    // Corners: a lane without an x neighbour sits on the far x face, so its row index is at least 1
-    // (dims ≥ 4) and the pair ending there exists.
-    let v = ctx.opacity;
     let rows = [base, L::iadd(base, dy), L::iadd(base, dz), L::iadd(L::iadd(base, dz), dy)];
-    // SAFETY: the rows are clamped cell corners; see above.
-    let corners = unsafe {
-        [
-            L::gather_corner(v, rows[0], has_next[0], active),
-            L::gather_corner(v, rows[1], has_next[0], active),
-            L::gather_corner(v, rows[2], has_next[0], active),
-            L::gather_corner(v, rows[3], has_next[0], active),
-        ]
-    };
+    Cell { i, f, has_next, base, rows }
+}
+
+/// [`trilinear`] from the cell's corners.
+#[inline(always)]
+fn interpolate<L: Lanes>(cell: Cell<L>, corners: [(L::F, L::F); 4]) -> Trilinear<L> {
+    let Cell { i, f, has_next, base, rows } = cell;
+    let zi = L::isplat(0);
     let [c00, c10, c01, c11] = corners;
     let x00 = lerp::<L>(c00.0, c00.1, f[0]);
     let x10 = lerp::<L>(c10.0, c10.1, f[0]);
@@ -1185,6 +1254,7 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
     // Towards the eye: each line's −d_scene.
     let ([a, b], s) = (&batch.lines, batch.split);
     let points = Points::<L> {
+        whole_rows: false,
         // Lanes holding a sample of the batch.
         active: L::from_bits((batch.active >> at) & low_lanes(L::N)),
         index: batch_positions::<L>(batch, at, false),
@@ -1202,6 +1272,8 @@ pub(crate) unsafe fn evaluate_lanes<L: Lanes, const SHADE: bool>(
 /// Where lanes sample: the lanes holding a point, each one's index-space position, its view
 /// vector (towards the eye) and, where the lights include a point light, its scene position.
 pub(crate) struct Points<L: Lanes> {
+    /// Whether the cell's four rows are read whole at once (their inner voxels the corners).
+    pub whole_rows: bool,
     pub active: L::M,
     pub index: [L::F; 3],
     pub view: [L::F; 3],
@@ -1223,14 +1295,14 @@ pub(crate) unsafe fn evaluate_points<L: Lanes, const SHADE: bool>(
     let v = ctx.opacity;
     let zero = L::splat(0.0);
     let (active, position) = (points.active, points.index);
-    // SAFETY: the caller's contract.
-    let cell = unsafe { trilinear::<L>(ctx, position, active) };
+    // SAFETY (both): the caller's contract.
+    let (cell, rows_read) = if points.whole_rows {
+        let (cell, outer) = unsafe { trilinear_by_rows::<L>(ctx, position, active) };
+        (cell, Some(outer))
+    } else {
+        (unsafe { trilinear::<L>(ctx, position, active) }, None)
+    };
     let Trilinear { i, f, base, rows, dx, corners: [c00, c10, c01, c11], raw } = cell;
-    let mut interior = [L::gt(zero, zero); 3];
-    for a in 0..3 {
-        let n = L::isplat(ctx.dims[a]);
-        interior[a] = L::and(L::ilt(L::isplat(0), i[a]), L::ilt(L::iadd(i[a], L::isplat(2)), n));
-    }
     let (sy, sz) = (L::isplat(ctx.stride_y), L::isplat(ctx.stride_z));
     let alpha = L::mul(raw, L::splat(1.0 / OPACITY_ONE));
     let lit = L::gt(alpha, zero);
@@ -1244,7 +1316,7 @@ pub(crate) unsafe fn evaluate_points<L: Lanes, const SHADE: bool>(
         }
         return;
     }
-    let inside = L::and(L::and(interior[0], interior[1]), interior[2]);
+    let inside = interior_cells::<L>(ctx, &i);
     let border = L::and_not(lit, inside);
 
     // Gradient, as `Sampler::gradient_interior`, on interior cells; other lanes read a safe
@@ -1260,15 +1332,20 @@ pub(crate) unsafe fn evaluate_points<L: Lanes, const SHADE: bool>(
     // interior cell every corner has its neighbour.
     // x layers −1 and 2: each of the four rows V(−1 … 2, dy, dz) read whole, one 64-bit gather a
     // lane where the pairs at x − 1 and x + 1 took two 32-bit ones, for its outer two voxels (the
-    // inner two are the corners, read already; reading whole rows for the corners too would make
-    // an unlit batch, which stops before the gradient, read more). In the lanes of `gmask` the
-    // cell's `rows` are an interior cell's; the others read nothing.
+    // inner two are the corners, read already here; reading whole rows for the corners too would
+    // make an unlit batch, which stops before the gradient, read more; the packets do, in
+    // `trilinear_by_rows`). In the lanes of `gmask` the cell's `rows` are an interior cell's; the
+    // others read nothing.
     let back = L::isplat(-1);
     let mut outer = [(zero, zero); 4];
-    for (o, &row) in outer.iter_mut().zip(&rows) {
-        // SAFETY: see above.
-        let [m, _, _, p] = unsafe { L::gather_quad(v, L::iadd(row, back), gmask) };
-        *o = (m, p);
+    if let Some(read) = rows_read {
+        outer = read;
+    } else {
+        for (o, &row) in outer.iter_mut().zip(&rows) {
+            // SAFETY: see above.
+            let [m, _, _, p] = unsafe { L::gather_quad(v, L::iadd(row, back), gmask) };
+            *o = (m, p);
+        }
     }
     let [(m00, p00), (m10, p10), (m01, p01), (m11, p11)] = outer;
     // x layers: lerp(lerp(V(k,0,0), V(k,1,0), fy), lerp(V(k,0,1), V(k,1,1), fy), fz).

@@ -233,8 +233,13 @@ pub(crate) unsafe fn cast_lanes<L: Lanes>(
             } else {
                 None
             };
-            let points =
-                Points::<L> { active: evaluated, index, view: [L::neg(ds[0]), L::neg(ds[1]), L::neg(ds[2])], scene };
+            let points = Points::<L> {
+                whole_rows: true,
+                active: evaluated,
+                index,
+                view: [L::neg(ds[0]), L::neg(ds[1]), L::neg(ds[2])],
+                scene,
+            };
             // SAFETY: the caller's contract.
             unsafe {
                 evaluate_points::<L, true>(ctx, &points, out, 0);
