@@ -876,30 +876,43 @@ unsafe fn walk_step<L: Lanes>(
 ) -> (L::I, L::M, L::I) {
     let (izero, three) = (L::isplat(0), L::isplat(3));
     let (index, [p, cell], brick, i) = cell_index::<L>(ctx, o, d, k);
+    // The lanes that leap by their brick's corner code, and by how much.
+    let (mut far, mut by_corner) = (L::from_bits(0), izero);
     if !ctx.corners.is_empty() {
         // Bricks are 64 bytes, so a brick's number is its offset / 64.
         // SAFETY: clamped cells lie in the bricks; the caller pads the corner codes.
-        let corner = L::iand(unsafe { L::gather_bytes(ctx.corners, L::sar(brick, 6), live) }, L::isplat(0xff));
-        let far = L::and(live, L::ilt(izero, corner));
+        let corner = unsafe { code_bytes::<L>(ctx.corners, L::sar(brick, 6), live) };
+        far = L::and(live, L::ilt(izero, corner));
         if L::bits(far) != 0 {
             let mut dist = [L::splat(0.0); 3];
             for a in 0..3 {
                 let w = L::iand(i[a], three);
                 dist[a] = L::to_float(L::isub(corner, L::iselect(down[a], L::isub(three, w), w)));
             }
-            let j = leap_by::<L>(&dist, &p, &cell, along, down);
-            let near = L::and_not(live, far);
-            // SAFETY: as above; the caller pads the codes.
-            let c = L::iand(unsafe { L::gather_bytes(ctx.codes, index, near) }, L::isplat(0xff));
-            let empty = L::or(far, L::and(L::ilt(izero, c), L::ilt(c, L::isplat(128))));
-            let jc = leap_samples::<L>(c, &p, &cell, along, down);
-            return (c, empty, L::iselect(far, j, jc));
+            by_corner = leap_by::<L>(&dist, &p, &cell, along, down);
         }
     }
-    // SAFETY: as above.
-    let c = L::iand(unsafe { L::gather_bytes(ctx.codes, index, live) }, L::isplat(0xff));
-    let empty = L::and(L::ilt(izero, c), L::ilt(c, L::isplat(128)));
-    (c, empty, leap_samples::<L>(c, &p, &cell, along, down))
+    // SAFETY: as above; the caller pads the codes.
+    let c = unsafe { code_bytes::<L>(ctx.codes, index, L::and_not(live, far)) };
+    let empty = L::or(far, empty_codes::<L>(c));
+    (c, empty, L::iselect(far, by_corner, leap_samples::<L>(c, &p, &cell, along, down)))
+}
+
+/// The code bytes `codes[i]` in the lanes of `m` (0 in the others, which read nothing).
+///
+/// # Safety
+/// Runs with `L`'s instruction set; `i + 4 ≤ codes.len()` in every lane of `m` (codes padded by 3
+/// bytes).
+#[inline(always)]
+unsafe fn code_bytes<L: Lanes>(codes: &[u8], i: L::I, m: L::M) -> L::I {
+    // SAFETY: the caller's contract.
+    L::iand(unsafe { L::gather_bytes(codes, i, m) }, L::isplat(0xff))
+}
+
+/// The lanes whose codes `c` are an empty voxel's distance (1 ..= 127): those a walk leaps from.
+#[inline(always)]
+pub(crate) fn empty_codes<L: Lanes>(c: L::I) -> L::M {
+    L::and(L::ilt(L::isplat(0), c), L::ilt(c, L::isplat(128)))
 }
 
 /// `Walker::leap` in the lanes: how many samples after the one at the clamped position `p` (in
@@ -941,8 +954,7 @@ unsafe fn cell_codes<L: Lanes>(
 ) -> (L::I, [[L::F; 3]; 2]) {
     let (index, clamped, _, _) = cell_index::<L>(ctx, o, d, k);
     // SAFETY: clamped cells index inside the bricks; the caller pads them by 3 bytes.
-    let codes = L::iand(unsafe { L::gather_bytes(ctx.codes, index, live) }, L::isplat(0xff));
-    (codes, clamped)
+    (unsafe { code_bytes::<L>(ctx.codes, index, live) }, clamped)
 }
 
 /// Where [`cell_index`] finds samples: each one's offset in the bricks, its position clamped and

@@ -10,8 +10,8 @@
 //! lanes) takes the next ray waiting.
 
 use super::{
-    Evaluated, LaneContext, Lanes, LeapContext, Points, RayLine, WIDE, cell_codes, corrected, evaluate_points,
-    leap_samples, mean_or_lit, weigh_lanes,
+    Evaluated, LaneContext, Lanes, LeapContext, Points, RayLine, WIDE, cell_codes, corrected, empty_codes,
+    evaluate_points, leap_samples, mean_or_lit, weigh_lanes,
 };
 use crate::accel::intervals::FIXED;
 use crate::raycast::Stats;
@@ -373,7 +373,7 @@ unsafe fn interval<L: Lanes>(
     shortest: i32,
 ) -> Step<L> {
     let (izero, ione) = (L::isplat(0), L::isplat(1));
-    let empty = L::and(fetch, L::and(L::ilt(izero, c), L::ilt(c, L::isplat(128))));
+    let empty = L::and(fetch, empty_codes::<L>(c));
     let along = [L::load(&st.along[0], 0), L::load(&st.along[1], 0), L::load(&st.along[2], 0)];
     let down = [
         L::ilt(L::iload(&st.down[0], 0), izero),
