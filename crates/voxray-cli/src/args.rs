@@ -6,6 +6,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
+use voxray_core::raycast;
 
 use crate::scenes::View;
 
@@ -95,6 +96,46 @@ pub fn parse_non_negative(s: &str) -> Result<f64, String> {
     Ok(v)
 }
 
+/// Parses a number within `lo..=hi`, saying the range when it is not.
+fn parse_within(s: &str, lo: f64, hi: f64, unit: &str) -> Result<f64, String> {
+    let v: f64 = s.trim().parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if !(lo..=hi).contains(&v) {
+        return Err(format!("{v}{unit} is out of range; it must be between {lo}{unit} and {hi}{unit}"));
+    }
+    Ok(v)
+}
+
+/// Parses a step in voxels ([`raycast::STEP_RANGE`]).
+pub fn parse_step(s: &str) -> Result<f64, String> {
+    parse_within(s, raycast::STEP_RANGE.0, raycast::STEP_RANGE.1, " voxels")
+}
+
+/// Parses a perspective field of view in degrees ([`raycast::FOV_RANGE`]).
+pub fn parse_fov(s: &str) -> Result<f64, String> {
+    parse_within(s, raycast::FOV_RANGE.0, raycast::FOV_RANGE.1, "°")
+}
+
+/// Parses the volume's scale in the scene ([`raycast::SCALE_RANGE`]).
+pub fn parse_scale(s: &str) -> Result<f64, String> {
+    parse_within(s, raycast::SCALE_RANGE.0, raycast::SCALE_RANGE.1, "")
+}
+
+/// Parses a camera zoom: 1/1000 to 1000.
+pub fn parse_zoom(s: &str) -> Result<f64, String> {
+    parse_within(s, 1e-3, 1e3, "")
+}
+
+/// Parses the diffusion step λ: above 0, at most 1/6 (larger steps are unstable).
+pub fn parse_lambda(s: &str) -> Result<f64, String> {
+    let v = parse_positive(s)?;
+    if v > voxray_core::filter::MAX_LAMBDA {
+        return Err(format!(
+            "{v} is out of range; it must be above 0 and at most 1/6 ≈ 0.1667 (larger steps are unstable)"
+        ));
+    }
+    Ok(v)
+}
+
 /// Where the volume comes from.
 #[derive(Args, Debug, Clone)]
 pub struct InputArgs {
@@ -105,7 +146,7 @@ pub struct InputArgs {
 
     /// A BENCH.md scene: E-semi, E-opaque, A-semi, A-opaque. Sets data, transfer function, camera,
     /// light, material, step and early termination; explicit options override it.
-    #[arg(long, value_name = "NAME")]
+    #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
     pub scene: Option<String>,
 
     /// Scene view: standard (az 30°, el 20°), inner (eye at the centre looking +x, 60° fov) or orbit
@@ -114,19 +155,19 @@ pub struct InputArgs {
     pub view: Option<View>,
 
     /// Directory holding the scenes' data.
-    #[arg(long, value_name = "DIR", default_value = "../shared/data")]
+    #[arg(long, value_name = "DIR", default_value = "../shared/data", allow_hyphen_values = true)]
     pub data_dir: PathBuf,
 
     /// Edge of the built-in phantom in voxels.
-    #[arg(long, value_name = "N", default_value_t = 128, value_parser = clap::value_parser!(u16).range(2..=512))]
+    #[arg(long, value_name = "N", default_value_t = 128, value_parser = clap::value_parser!(u16).range(2..=512), allow_hyphen_values = true)]
     pub phantom_size: u16,
 
     /// Raw input: dimensions X,Y,Z (with --raw-series, Z may be given as the slice count).
-    #[arg(long, value_name = "X,Y,Z", value_parser = parse_dims)]
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_dims, allow_hyphen_values = true)]
     pub raw_dims: Option<[usize; 3]>,
 
     /// Raw input: voxel type (u8, i8, u16, i16, u32, i32, u64, i64, f32, f64). [default: u8]
-    #[arg(long, value_name = "TYPE")]
+    #[arg(long, value_name = "TYPE", allow_hyphen_values = true)]
     pub raw_type: Option<String>,
 
     /// Raw input: byte order.
@@ -134,26 +175,35 @@ pub struct InputArgs {
     pub raw_endian: EndianArg,
 
     /// Raw input: bytes to skip at the start of each file.
-    #[arg(long, value_name = "BYTES", default_value_t = 0)]
+    #[arg(long, value_name = "BYTES", default_value_t = 0, allow_hyphen_values = true)]
     pub raw_header: u64,
 
     /// Raw input: voxel spacing X,Y,Z. [default: 1,1,1]
-    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3)]
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true)]
     pub raw_spacing: Option<[f64; 3]>,
 
     /// Raw input is a numbered slice series: the input is a printf pattern such as `quarter.%d` and
     /// this gives the first and last number, e.g. 1,93.
-    #[arg(long, value_name = "FIRST,LAST")]
+    #[arg(long, value_name = "FIRST,LAST", allow_hyphen_values = true)]
     pub raw_series: Option<String>,
 
     /// Resample the loaded volume onto X,Y,Z voxels over the same world box (trilinear): for
     /// scaling studies and quick previews.
-    #[arg(long, value_name = "X,Y,Z", value_parser = parse_dims)]
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_dims, allow_hyphen_values = true)]
     pub resample: Option<[usize; 3]>,
 
-    /// Largest volume (voxel bytes) a file may make voxray allocate.
-    #[arg(long, value_name = "SIZE", default_value = "8G", value_parser = parse_bytes)]
-    pub max_memory: u64,
+    /// Memory budget: the most bytes loading, classifying, encoding and rendering one volume may
+    /// take (about 15 bytes a voxel besides the voxels themselves), checked from the file's header
+    /// before anything is read. [default: three quarters of the memory available now]
+    #[arg(long, value_name = "SIZE", value_parser = parse_bytes, allow_hyphen_values = true)]
+    pub max_memory: Option<u64>,
+}
+
+impl InputArgs {
+    /// The memory budget: `--max-memory`, else three quarters of the available memory.
+    pub fn budget(&self) -> u64 {
+        self.max_memory.unwrap_or_else(voxray_io::common::default_budget)
+    }
 }
 
 /// Byte order on the command line.
@@ -169,28 +219,28 @@ pub enum EndianArg {
 #[derive(Args, Debug, Clone)]
 pub struct RenderArgs {
     /// Image size: N for N×N, or WxH. [default: 512]
-    #[arg(long, value_name = "N|WxH", value_parser = parse_size)]
+    #[arg(long, value_name = "N|WxH", value_parser = parse_size, allow_hyphen_values = true)]
     pub size: Option<(usize, usize)>,
 
     /// Transfer-function preset: ct-bone, ct-soft-tissue, ct-angio, mr-brain, semi-transparent, opaque.
     /// [default: the phantom's own, or semi-transparent for files]
-    #[arg(long, value_name = "NAME", conflicts_with_all = ["ramp", "tf"])]
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["ramp", "tf"], allow_hyphen_values = true)]
     pub preset: Option<String>,
 
     /// The seed's ramp in physical values: 0…LTh → 0, LTh…HTh → 0…HIGHOP, HTh…max → HIGHOP…1.
-    #[arg(long, value_name = "LTH,HTH,HIGHOP", value_parser = parse_vec3, conflicts_with = "tf")]
+    #[arg(long, value_name = "LTH,HTH,HIGHOP", value_parser = parse_vec3, conflicts_with = "tf", allow_hyphen_values = true)]
     pub ramp: Option<[f64; 3]>,
 
     /// Transfer function from a JSON file (format in the README).
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
     pub tf: Option<PathBuf>,
 
     /// Colour of semi-transparent material with --ramp. [default: 0.85,0.55,0.35]
-    #[arg(long, value_name = "R,G,B", value_parser = parse_vec3)]
+    #[arg(long, value_name = "R,G,B", value_parser = parse_vec3, allow_hyphen_values = true)]
     pub semi_color: Option<[f64; 3]>,
 
     /// Colour of opaque material with --ramp. [default: 1,0.97,0.9]
-    #[arg(long, value_name = "R,G,B", value_parser = parse_vec3)]
+    #[arg(long, value_name = "R,G,B", value_parser = parse_vec3, allow_hyphen_values = true)]
     pub opaque_color: Option<[f64; 3]>,
 
     /// Orbit azimuth around the volume centre, degrees. [default: 30]
@@ -201,13 +251,13 @@ pub struct RenderArgs {
     #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
     pub elevation: Option<f64>,
 
-    /// Zoom: 1 fits the volume's bounding sphere to 90 % of the image height. [default: 1; 1.5 for the
-    /// phantom]
-    #[arg(long, value_parser = parse_positive)]
+    /// Zoom, 0.001 to 1000: 1 fits the volume's bounding sphere to 90 % of the image height.
+    /// [default: 1; 1.5 for the phantom]
+    #[arg(long, value_parser = parse_zoom, allow_hyphen_values = true)]
     pub zoom: Option<f64>,
 
-    /// Vertical field of view, degrees (perspective). [default: 30; 60 for the inner view]
-    #[arg(long, value_name = "DEG", value_parser = parse_positive)]
+    /// Vertical field of view, degrees (perspective), 0.01 to 170. [default: 30; 60 for the inner view]
+    #[arg(long, value_name = "DEG", value_parser = parse_fov, allow_hyphen_values = true)]
     pub fov: Option<f64>,
 
     /// Parallel (orthographic) projection instead of perspective.
@@ -227,19 +277,19 @@ pub struct RenderArgs {
     pub up: Option<[f64; 3]>,
 
     /// Near clipping distance along the view direction. [default: 0]
-    #[arg(long, value_parser = parse_non_negative)]
+    #[arg(long, value_parser = parse_non_negative, allow_hyphen_values = true)]
     pub near: Option<f64>,
 
     /// Far clipping distance along the view direction. [default: infinite]
-    #[arg(long, value_parser = parse_positive)]
+    #[arg(long, value_parser = parse_positive, allow_hyphen_values = true)]
     pub far: Option<f64>,
 
     /// Rotate the volume about its centre by X,Y,Z degrees (x first, then y, then z).
     #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true)]
     pub rotate: Option<[f64; 3]>,
 
-    /// Scale the volume about its centre. [default: 1]
-    #[arg(long, value_parser = parse_positive)]
+    /// Scale the volume about its centre, 0.001 to 1000. [default: 1]
+    #[arg(long, value_parser = parse_scale, allow_hyphen_values = true)]
     pub scale: Option<f64>,
 
     /// Translate the volume by X,Y,Z scene units.
@@ -248,36 +298,36 @@ pub struct RenderArgs {
 
     /// A light, repeatable: `dir:X,Y,Z` (direction towards it) or `point:X,Y,Z` (position), each
     /// optionally `@R,G,B`. [default: one white directional light towards o(az+30°, el+30°)]
-    #[arg(long, value_name = "SPEC")]
+    #[arg(long, value_name = "SPEC", allow_hyphen_values = true)]
     pub light: Vec<String>,
 
     /// Ambient coefficient ka. [default: 0.3]
-    #[arg(long, value_parser = parse_non_negative)]
+    #[arg(long, value_parser = parse_non_negative, allow_hyphen_values = true)]
     pub ambient: Option<f64>,
     /// Diffuse coefficient kd. [default: 0.6]
-    #[arg(long, value_parser = parse_non_negative)]
+    #[arg(long, value_parser = parse_non_negative, allow_hyphen_values = true)]
     pub diffuse: Option<f64>,
     /// Specular coefficient ks. [default: 0.3]
-    #[arg(long, value_parser = parse_non_negative)]
+    #[arg(long, value_parser = parse_non_negative, allow_hyphen_values = true)]
     pub specular: Option<f64>,
     /// Specular exponent. [default: 20]
-    #[arg(long, value_parser = parse_positive)]
+    #[arg(long, value_parser = parse_positive, allow_hyphen_values = true)]
     pub shininess: Option<f64>,
 
-    /// Sample distance in voxels (the shortest voxel edge). [default: 0.5]
-    #[arg(long, value_parser = parse_positive)]
+    /// Sample distance in voxels (the shortest voxel edge), 0.01 to 64. [default: 0.5]
+    #[arg(long, value_parser = parse_step, allow_hyphen_values = true)]
     pub step: Option<f64>,
 
-    /// Distance in voxels for which transfer-function opacities are given. [default: 1]
-    #[arg(long, value_parser = parse_positive)]
+    /// Distance in voxels for which transfer-function opacities are given, 0.01 to 64. [default: 1]
+    #[arg(long, value_parser = parse_step, allow_hyphen_values = true)]
     pub reference_step: Option<f64>,
 
     /// Early ray termination at this accumulated opacity; 1 disables it. [default: 0.95]
-    #[arg(long, value_name = "OPACITY", value_parser = parse_unit)]
+    #[arg(long, value_name = "OPACITY", value_parser = parse_unit, allow_hyphen_values = true)]
     pub early_termination: Option<f64>,
 
     /// Background colour R,G,B in [0, 1]. [default: 0,0,0]
-    #[arg(long, value_name = "R,G,B", value_parser = parse_vec3)]
+    #[arg(long, value_name = "R,G,B", value_parser = parse_vec3, allow_hyphen_values = true)]
     pub background: Option<[f64; 3]>,
 
     /// Gray-scale output.
@@ -290,22 +340,22 @@ pub struct RenderArgs {
 
     /// Rendering method: reference (every sample), old (space leaping + early termination), new
     /// (+ coherence: segment ends only, error-bounded by --edc-bound). [default: new]
-    #[arg(long, value_name = "METHOD")]
+    #[arg(long, value_name = "METHOD", allow_hyphen_values = true)]
     pub method: Option<String>,
 
     /// EDC encoder for --method new: taylor (fast, the default), brute (exhaustive; slow), dir26
     /// (26 directions only; may miss thin structures). [default: taylor]
-    #[arg(long, value_name = "ENCODER")]
+    #[arg(long, value_name = "ENCODER", allow_hyphen_values = true)]
     pub encoder: Option<String>,
 
     /// EDC error bound: allowed linearisation error of opacity along a coherent segment (eq. 4.1).
     /// [default: 0.015]
-    #[arg(long, value_name = "ERR", value_parser = parse_positive)]
+    #[arg(long, value_name = "ERR", value_parser = parse_positive, allow_hyphen_values = true)]
     pub edc_bound: Option<f64>,
 
     /// How coherent segments are composited: loop (sub-samples, the default) or integrate (closed
     /// form, constant time per segment). [default: loop]
-    #[arg(long, value_name = "MODE")]
+    #[arg(long, value_name = "MODE", allow_hyphen_values = true)]
     pub segments: Option<String>,
 
     /// Ordinary samples the accelerated walk takes, at least, where a code gives an ordinary step,
@@ -313,14 +363,14 @@ pub struct RenderArgs {
     /// identical to `reference` for any value, and `new` takes fewer coherent segments the longer
     /// the run. [default: 1 where the step is half the reference step or equal to it, whose rays
     /// are cast in packets; 8 for any other step]
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096))]
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096), allow_hyphen_values = true)]
     pub dense_run: Option<u32>,
 
     /// The fewest samples (steps) a coherent segment of method `new` spans: 4, the default, is
     /// SPEC §6's d ≥ 2 voxels at the half-voxel step; 2 takes every segment Fig. 4.27 would (fewer
     /// samples, but a segment costs about three samples' evaluation, so short ones lose time).
     /// [default: 4]
-    #[arg(long, value_name = "STEPS", value_parser = clap::value_parser!(u32).range(2..=4096))]
+    #[arg(long, value_name = "STEPS", value_parser = clap::value_parser!(u32).range(2..=4096), allow_hyphen_values = true)]
     pub shortest_segment: Option<u32>,
 
     /// Cast every ray that meets the volume's box, also those that meet no cell a non-empty voxel
@@ -346,25 +396,25 @@ pub struct RenderArgs {
     /// SIMD lanes for sampling: auto (the widest this CPU has), scalar, avx2 or avx512. Every path
     /// gives the same image bytes; a path the CPU lacks falls back to the next narrower one.
     /// [default: auto]
-    #[arg(long, value_name = "PATH")]
+    #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
     pub simd: Option<String>,
 
     /// Noise suppression before classification: this many Perona–Malik diffusion steps (0 = off).
-    #[arg(long, value_name = "STEPS", default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=1000))]
+    #[arg(long, value_name = "STEPS", default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=1000), allow_hyphen_values = true)]
     pub denoise: u32,
 
     /// Diffusion edge threshold in physical units: differences above it are kept as edges.
     /// [default: 4 % of the data range]
-    #[arg(long, value_name = "K", value_parser = parse_positive)]
+    #[arg(long, value_name = "K", value_parser = parse_positive, allow_hyphen_values = true)]
     pub denoise_kappa: Option<f64>,
 
-    /// Diffusion step size, at most 1/6. [default: 0.14]
-    #[arg(long, value_name = "L", value_parser = parse_positive)]
+    /// Diffusion step size, above 0 and at most 1/6. [default: 0.14]
+    #[arg(long, value_name = "L", value_parser = parse_lambda, allow_hyphen_values = true)]
     pub denoise_lambda: Option<f64>,
 
     /// Directory of the encoding cache. [default: $VOXRAY_CACHE_DIR, $XDG_CACHE_HOME/voxray or
     /// ~/.cache/voxray]
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", allow_hyphen_values = true)]
     pub cache_dir: Option<std::path::PathBuf>,
 
     /// Neither read nor write the encoding cache.
@@ -372,7 +422,7 @@ pub struct RenderArgs {
     pub no_cache: bool,
 
     /// Worker threads. [default: all cores]
-    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=1024))]
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=1024), allow_hyphen_values = true)]
     pub threads: Option<u16>,
 }
 

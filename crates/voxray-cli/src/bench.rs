@@ -49,7 +49,7 @@ fn bound_report(
     frames: usize,
     json: bool,
     name: &str,
-) {
+) -> Result<()> {
     let mut exact = job.with_method(voxray_core::raycast::Method::Reference);
     exact.settings.early_termination = 1.0;
     let scene = exact.scene(volume, opacity, None, &view.lights);
@@ -67,18 +67,19 @@ fn bound_report(
     // The first of each is the warm-up.
     let (b, f) = (median(&mut bound[1..].to_vec()), median(&mut full[1..].to_vec()));
     if json {
-        println!(
+        out!(
             "{}",
             json!({"scene": name, "size": w, "bound_ns_per_sample": b, "kernel_ns_per_sample": f,
                    "kernel_over_bound": f / b, "samples": samples, "threads": threads})
-        );
+        )?;
     } else {
-        println!(
+        out!(
             "{name} {w}×{h}: resampling bound {b:.1} ns/sample/core, full reference kernel (no early termination) \
              {f:.1} ns/sample/core: {:.2}× the bound, {samples} samples",
             f / b
-        );
+        )?;
     }
+    Ok(())
 }
 
 /// Runs `voxray bench`.
@@ -86,8 +87,8 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
     let (scene_def, input, job) = setup::open(&cmd.input, &cmd.render)?;
     let (w, h) = job.size;
     setup::with_threads(job.threads(), || -> Result<()> {
-        let prep = job.prepare(&input.volume);
-        let views = job.views_of(&input.volume, &prep.opacity);
+        let prep = job.prepare(&input.volume)?;
+        let views = job.views_of(&input.volume, &prep.opacity)?;
         let scenes: Vec<_> =
             views.iter().map(|v| job.scene(&input.volume, &prep.opacity, prep.coding.as_ref(), &v.lights)).collect();
         let frames = cmd.frames as usize;
@@ -118,7 +119,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         let view = format!("{:?}", job.view).to_lowercase();
         let threads = rayon::current_num_threads();
         if cmd.bound {
-            bound_report(&job, &input.volume, &prep.opacity, &views[0], (w, h), frames, cmd.json, &name);
+            bound_report(&job, &input.volume, &prep.opacity, &views[0], (w, h), frames, cmd.json, &name)?;
         }
         if cmd.json {
             let o = json!({
@@ -134,9 +135,9 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 "segments_per_ray": last.segments as f64 / rays.max(1) as f64,
                 "terminated_fraction": last.terminated as f64 / rays.max(1) as f64,
             });
-            println!("{o}");
+            out!("{o}")?;
         } else {
-            println!(
+            out!(
                 "{name} {view} {w}×{h} {}: median {med:.1} ms/frame (min {min:.1}, max {max:.1}) over {frames} frames, \
                  {:.0} samples/frame ({:.1}/ray), {threads} threads; classify {:.1} ms, encode {:.1} ms",
                 job.settings.method.name(),
@@ -144,7 +145,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 mean_samples / rays.max(1) as f64,
                 prep.classify_ms,
                 prep.encode_ms
-            );
+            )?;
         }
         Ok(())
     })?

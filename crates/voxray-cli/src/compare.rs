@@ -73,9 +73,9 @@ pub fn run(cmd: CompareCmd) -> Result<()> {
     setup::with_threads(job.threads(), || -> Result<()> {
         let (ja, jb) = (job.with_method(ma), job.with_method(mb));
         // Filter and classify once; each method gets the coding it needs.
-        let pa = ja.prepare(&input.volume);
+        let pa = ja.prepare(&input.volume)?;
         let (coding_b, _, encode_b_ms) = jb.code(pa.classified(&input.volume), &pa.opacity, mb);
-        let view = job.views_of(&input.volume, &pa.opacity).into_iter().next().context("no view to render")?;
+        let view = job.views_of(&input.volume, &pa.opacity)?.into_iter().next().context("no view to render")?;
         let sa = ja.scene(&input.volume, &pa.opacity, pa.coding.as_ref(), &view.lights);
         let sb = jb.scene(&input.volume, &pa.opacity, coding_b.as_ref(), &view.lights);
         let (fa, fb) = timed_pair(&sa, &sb, &view.camera, (w, h), cmd.frames);
@@ -90,7 +90,7 @@ pub fn run(cmd: CompareCmd) -> Result<()> {
             (path("b"), &fb.image),
             (path("error"), &difference(&fa.image, &fb.image, cmd.gain)),
         ] {
-            voxray_io::image_out::write_png(&p, img, gray).with_context(|| format!("cannot write {}", p.display()))?;
+            voxray_io::image_out::write_png(&p, img, gray).context("cannot write an image")?;
         }
         // The coding statistics are those of whichever side encodes coherence.
         let coding = coding_b.as_ref().or(pa.coding.as_ref());
@@ -114,9 +114,9 @@ pub fn run(cmd: CompareCmd) -> Result<()> {
                 "fetches_per_ray_a": a.fetches_per_ray(), "fetches_per_ray_b": b.fetches_per_ray(),
                 "threads": rayon::current_num_threads(),
             });
-            println!("{o}");
+            out!("{o}")?;
         } else {
-            println!(
+            out!(
                 "{:<10} {:<7} {:>10} {:>8} {:>8} {:>9} {:>9} {:>9} {:>11} {:>11} {:>10} {:>11} {:>11}",
                 "scene",
                 "encoder",
@@ -131,8 +131,8 @@ pub fn run(cmd: CompareCmd) -> Result<()> {
                 "speedup-II",
                 "samples/ray",
                 "fetches/ray"
-            );
-            println!(
+            )?;
+            out!(
                 "{name:<10} {encoder:<7} {encode_ms:>10.1} {avg:>8.3} {err:>8.3} {:>9.1} {:>9.1} {speedup_time:>9.2} {:>11} {:>11} {speedup_samples:>10.2} {:>11} {:>11}",
                 a.time_ms,
                 b.time_ms,
@@ -140,8 +140,8 @@ pub fn run(cmd: CompareCmd) -> Result<()> {
                 b.samples,
                 format!("{:.1}/{:.1}", a.samples_per_ray(), b.samples_per_ray()),
                 format!("{:.1}/{:.1}", a.fetches_per_ray(), b.fetches_per_ray()),
-            );
-            eprintln!("wrote {}, {}, {}", path("a").display(), path("b").display(), path("error").display());
+            )?;
+            note!("wrote {}, {}, {}", path("a").display(), path("b").display(), path("error").display());
         }
         Ok(())
     })?

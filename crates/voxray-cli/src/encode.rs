@@ -31,7 +31,7 @@ pub fn run(cmd: EncodeCmd) -> Result<()> {
     let (_, input, job) = setup::open(&cmd.input, &cmd.render)?;
     setup::with_threads(job.threads(), || -> Result<()> {
         // Filter and classify as a render would; the coding itself is always built afresh here.
-        let prep = job.with_method(voxray_core::raycast::Method::Reference).prepare(&input.volume);
+        let prep = job.with_method(voxray_core::raycast::Method::Reference).prepare(&input.volume)?;
         let (volume, opacity) = (prep.classified(&input.volume), &prep.opacity);
         let spinner = indicatif::ProgressBar::new_spinner();
         if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
@@ -47,15 +47,15 @@ pub fn run(cmd: EncodeCmd) -> Result<()> {
         voxray_io::cache::save(&path, &key, &coding).with_context(|| format!("cannot write {}", path.display()))?;
         let s = coding.stats();
         if cmd.json {
-            println!(
+            out!(
                 "{}",
                 json!({"input": input.label, "encoder": job.encoder.name(), "edc_bound": job.edc_bound,
                     "distance_ms": s.distance_ms, "edc_ms": s.edc_ms, "encode_ms": s.total_ms(),
                     "non_empty": s.non_empty, "avg_coherence_distance": s.avg_coherence,
                     "output": path, "key": key.hex()})
-            );
+            )?;
         } else {
-            println!(
+            out!(
                 "{}: encoder {}, bound {}: distance transforms {:.1} ms, EDC {:.1} ms, {} non-empty voxels, \
                  average coherence distance {:.3} → {}",
                 input.label,
@@ -66,7 +66,7 @@ pub fn run(cmd: EncodeCmd) -> Result<()> {
                 s.non_empty,
                 s.avg_coherence,
                 path.display()
-            );
+            )?;
         }
         Ok(())
     })?

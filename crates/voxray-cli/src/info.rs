@@ -74,30 +74,30 @@ pub fn run(cmd: InfoCmd) -> Result<()> {
             "percentiles": pct.iter().map(|(q, x)| json!({"q": q, "value": x})).collect::<Vec<_>>(),
             "histogram": {"min": lo, "max": hi, "counts": coarse},
         });
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        out!("{}", serde_json::to_string_pretty(&out)?)?;
         return Ok(());
     }
-    println!("{}", input.label);
-    println!("  format      {}", input.format);
-    println!("  dims        {} × {} × {}  ({} voxels, {:.1} MiB)", d[0], d[1], d[2], v.len(), bytes as f64 / 1048576.0);
-    println!("  type        {}", v.scalar_type());
-    println!("  spacing     {:.4} × {:.4} × {:.4}", sp.x, sp.y, sp.z);
-    println!("  origin      ({:.3}, {:.3}, {:.3})", o.x, o.y, o.z);
+    out!("{}", input.label)?;
+    out!("  format      {}", input.format)?;
+    out!("  dims        {} × {} × {}  ({} voxels, {:.1} MiB)", d[0], d[1], d[2], v.len(), bytes as f64 / 1048576.0)?;
+    out!("  type        {}", v.scalar_type())?;
+    out!("  spacing     {:.4} × {:.4} × {:.4}", sp.x, sp.y, sp.z)?;
+    out!("  origin      ({:.3}, {:.3}, {:.3})", o.x, o.y, o.z)?;
     for (i, r) in rows.iter().enumerate() {
         let head = if i == 0 { "direction" } else { "" };
-        println!("  {head:<11} [{:8.5} {:8.5} {:8.5}]", r[0], r[1], r[2]);
+        out!("  {head:<11} [{:8.5} {:8.5} {:8.5}]", r[0], r[1], r[2])?;
     }
-    println!("  scaling     physical = {} · stored + {}", v.scaling().slope, v.scaling().intercept);
-    println!("  stored      {slo} … {shi}");
-    println!("  physical    {lo:.4} … {hi:.4}");
+    out!("  scaling     physical = {} · stored + {}", v.scaling().slope, v.scaling().intercept)?;
+    out!("  stored      {slo} … {shi}")?;
+    out!("  physical    {lo:.4} … {hi:.4}")?;
     let p: Vec<String> = pct.iter().map(|(q, x)| format!("p{:.0} {:.1}", q * 100.0, x)).collect();
-    println!("  percentiles {}", p.join("   "));
-    println!("  histogram (log scale)");
+    out!("  percentiles {}", p.join("   "))?;
+    out!("  histogram (log scale)")?;
     let max = coarse.iter().copied().max().unwrap_or(1).max(1) as f64;
     for (i, &c) in coarse.iter().enumerate() {
         let a = lo + (hi - lo) * i as f64 / SHOWN_BINS as f64;
         let len = if c == 0 { 0 } else { (((c as f64).ln_1p() / max.ln_1p()) * 40.0).round().max(1.0) as usize };
-        println!("    {a:>12.2} {:<40} {c}", "#".repeat(len));
+        out!("    {a:>12.2} {:<40} {c}", "#".repeat(len))?;
     }
     Ok(())
 }

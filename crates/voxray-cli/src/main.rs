@@ -3,6 +3,24 @@
 //! The binary only wires the library crates together: `voxray-io` reads volumes and writes images,
 //! `voxray-core` classifies and renders.
 
+/// Writes a line to standard output. A write error (a closed pipe, a full disk) comes back as a
+/// [`StdoutError`] for `?`, never a panic.
+macro_rules! out {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout(), $($t)*).map_err($crate::StdoutError)
+    }};
+}
+
+/// Writes a line to standard error, ignoring a closed or full stderr (there is nowhere left to say
+/// so).
+macro_rules! note {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
 mod args;
 mod bench;
 mod compare;
@@ -45,6 +63,26 @@ enum Command {
     Compare(compare::CompareCmd),
 }
 
+/// Standard output could not be written.
+#[derive(Debug)]
+pub struct StdoutError(std::io::Error);
+
+impl std::fmt::Display for StdoutError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "cannot write to standard output: {}", self.0)
+    }
+}
+
+impl std::error::Error for StdoutError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        Some(&self.0)
+    }
+}
+
+/// The status of a run that stopped because its standard output was closed (128 + SIGPIPE, as a
+/// shell reports a program a closed pipe ended).
+const CLOSED_STDOUT: u8 = 141;
+
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -56,9 +94,30 @@ fn main() -> std::process::ExitCode {
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        // The reader went away (`voxray info … | head -1`): nothing more to say, to anyone.
+        Err(e) if e.downcast_ref::<StdoutError>().is_some_and(|s| s.0.kind() == std::io::ErrorKind::BrokenPipe) => {
+            std::process::ExitCode::from(CLOSED_STDOUT)
+        }
         Err(e) => {
-            eprintln!("voxray: error: {e:#}");
+            note!("voxray: error: {}", message(&e));
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// The error and its causes, joined by `: `, leaving out a cause whose text the message already
+/// holds (many errors print their cause themselves: it would otherwise appear twice).
+fn message(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let part = cause.to_string();
+        if text.contains(&part) {
+            continue;
+        }
+        if !text.is_empty() {
+            text.push_str(": ");
+        }
+        text.push_str(&part);
+    }
+    text
 }

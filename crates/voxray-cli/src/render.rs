@@ -34,9 +34,9 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
     let (_, input, job) = setup::open(&cmd.input, &cmd.render)?;
     let (w, h) = job.size;
     setup::with_threads(job.threads(), || -> Result<()> {
-        let prep = job.prepare(&input.volume);
+        let prep = job.prepare(&input.volume)?;
         let (opacity, classify_ms) = (&prep.opacity, prep.classify_ms);
-        let views = job.views_of(&input.volume, opacity);
+        let views = job.views_of(&input.volume, opacity)?;
         let mut frames = Vec::new();
         for v in &views {
             let scene = job.scene(&input.volume, opacity, prep.coding.as_ref(), &v.lights);
@@ -44,8 +44,7 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
             let frame = raycast::render_with_progress(&scene, &v.camera, w, h, &|d, n| bar.update(d, n));
             bar.finish();
             let out = if views.len() > 1 { setup::labelled_path(&cmd.output, &v.label) } else { cmd.output.clone() };
-            voxray_io::image_out::write_png(&out, &frame.image, job.settings.gray)
-                .with_context(|| format!("cannot write the image to {}", out.display()))?;
+            voxray_io::image_out::write_png(&out, &frame.image, job.settings.gray).context("cannot write the image")?;
             frames.push((v.label.clone(), out, frame.stats));
         }
         let threads = rayon::current_num_threads();
@@ -63,10 +62,10 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
                 "encoding": prep.coding.as_ref().map(|c| c.stats()),
                 "occupancy": opacity.occupancy(), "frames": fr,
             });
-            println!("{}", serde_json::to_string_pretty(&out)?);
+            out!("{}", serde_json::to_string_pretty(&out)?)?;
         } else if cmd.stats {
             let d = input.volume.dims();
-            println!(
+            out!(
                 "{} ({}, {}×{}×{} {}), {w}×{h}, method {}, {threads} threads",
                 input.label,
                 input.format,
@@ -75,20 +74,20 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
                 d[2],
                 input.volume.scalar_type(),
                 job.settings.method.name()
-            );
-            println!("  classify {classify_ms:9.1} ms   occupancy {:.1} %", opacity.occupancy() * 100.0);
+            )?;
+            out!("  classify {classify_ms:9.1} ms   occupancy {:.1} %", opacity.occupancy() * 100.0)?;
             if let Some(c) = &prep.coding {
-                println!(
+                out!(
                     "  encode   {:9.1} ms{}   encoder {}, bound {}, average coherence distance {:.3}",
                     prep.encode_ms,
                     if prep.cached { " (cached)" } else { "" },
                     c.encoder().name(),
                     c.bound(),
                     c.stats().avg_coherence
-                );
+                )?;
             }
             for (l, o, s) in &frames {
-                println!(
+                out!(
                     "  {l:<9}{:9.1} ms   rays {} (hit {})   samples {} ({:.1}/ray)   fetches {:.1}/ray   \
                      segments {}   shaded {}   terminated {}   → {}",
                     s.time_ms,
@@ -101,11 +100,11 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
                     s.shaded,
                     s.terminated,
                     o.display()
-                );
+                )?;
             }
         } else {
             for (_, o, _) in &frames {
-                eprintln!("wrote {}", o.display());
+                note!("wrote {}", o.display());
             }
         }
         Ok(())

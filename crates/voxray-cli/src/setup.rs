@@ -6,10 +6,12 @@ use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use voxray_core::accel::{Coding, Encoder};
 use voxray_core::camera::{Camera, Placement, Projection};
-use voxray_core::raycast::{Interpolation, Method, RenderSettings, Scene, SegmentMode, Simd};
+use voxray_core::raycast::{self, Interpolation, Method, RenderSettings, Scene, SegmentMode, Simd};
 use voxray_core::shade::{Light, Material};
 use voxray_core::transfer::{ColorMap, OPAQUE_COLOR, SEMI_COLOR, TransferFunction};
+use voxray_core::volume::pipeline_bytes;
 use voxray_core::{ScalarType, Volume, phantom};
+use voxray_io::common::human_bytes;
 use voxray_io::raw::RawSpec;
 use voxray_io::{Endian, ReadOptions};
 
@@ -58,34 +60,36 @@ fn parse_scalar_type(s: &str) -> Result<ScalarType> {
     })
 }
 
-/// Bytes per voxel the render pipeline needs beyond the loaded data, at its peak: classified
-/// opacity (2), per-voxel colour (up to 4), the coding array (1) and then either the encoder's
-/// temporaries (5) or, once rendering, the octants' leap codes (up to 8, one per octant of view
-/// directions used).
-const PIPELINE_BYTES_PER_VOXEL: u128 = 15;
-
 /// Loads the input (see [`load_raw_input`]), applies `--resample`, and checks that classifying,
 /// encoding and rendering it fits the memory cap.
 pub fn load_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input> {
     let mut input = load_raw_input(args, scene)?;
+    let budget = args.budget();
     if let Some(dims) = args.resample {
         // The resampling works in f64 before converting to the stored type.
         let voxels = dims.iter().map(|&d| d as u128).product::<u128>();
         let bytes = voxels * (8 + input.volume.scalar_type().size() as u128);
-        if bytes > args.max_memory as u128 {
-            bail!("--resample {dims:?} needs {bytes} bytes, more than --max-memory {}", args.max_memory);
+        if bytes + pipeline_bytes(voxels, input.volume.scalar_type()) > budget as u128 {
+            bail!(
+                "--resample {dims:?} needs {} with the pipeline, more than the memory budget of {} (--max-memory)",
+                human_bytes(bytes + pipeline_bytes(voxels, input.volume.scalar_type())),
+                human_bytes(budget as u128)
+            );
         }
         input.volume = input.volume.resampled(dims).context("--resample")?;
         input.label = format!("{} resampled to {}×{}×{}", input.label, dims[0], dims[1], dims[2]);
     }
-    let needed = input.volume.len() as u128 * PIPELINE_BYTES_PER_VOXEL;
-    if needed > args.max_memory as u128 {
+    // The readers checked the file's voxels before reading them; the phantom and a resampled
+    // volume are checked here.
+    let needed = pipeline_bytes(input.volume.len() as u128, input.volume.scalar_type());
+    if needed > budget as u128 {
         bail!(
-            "{}: classifying, encoding and rendering {} voxels needs about {needed} bytes ({PIPELINE_BYTES_PER_VOXEL} per \
-             voxel), more than the memory cap of {} bytes; raise --max-memory or --resample to fewer voxels",
+            "{}: loading, classifying, encoding and rendering {} voxels needs about {}, more than the memory budget \
+             of {}; raise --max-memory or --resample to fewer voxels",
             input.label,
             input.volume.len(),
-            args.max_memory
+            human_bytes(needed),
+            human_bytes(budget as u128)
         );
     }
     Ok(input)
@@ -93,7 +97,7 @@ pub fn load_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input>
 
 /// Loads the input: a file or DICOM directory, a raw file or series, a scene's file, or the phantom.
 fn load_raw_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input> {
-    let opts = ReadOptions { max_bytes: args.max_memory };
+    let opts = ReadOptions::with_budget(args.budget());
     let path: PathBuf = match (&args.input, scene) {
         (Some(p), _) => p.clone(),
         (None, Some(s)) => {
@@ -149,6 +153,9 @@ fn load_raw_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input>
     let (volume, format) = voxray_io::load(&path, &opts)?;
     Ok(Input { volume, format: format.name(), label, is_phantom: false })
 }
+
+/// The largest transfer-function file read: 16 MiB (one is a few hundred bytes).
+const TF_FILE_BYTES: u64 = 16 << 20;
 
 /// One view to render: a label, its camera and its lights.
 pub struct ViewJob {
@@ -231,8 +238,8 @@ impl Job {
     /// Resolves options against the scene and the input.
     pub fn new(args: &RenderArgs, input_args: &InputArgs, scene: Option<&BenchScene>, input: &Input) -> Result<Job> {
         let mut tf = if let Some(file) = &args.tf {
-            let text = std::fs::read_to_string(file)
-                .with_context(|| format!("cannot read transfer function {}", file.display()))?;
+            let text = voxray_io::read_text(file, TF_FILE_BYTES, &ReadOptions::with_budget(input_args.budget()))
+                .context("cannot read the transfer function (--tf)")?;
             TransferFunction::from_json(&text).with_context(|| format!("in {}", file.display()))?
         } else if let Some([lth, hth, high_op]) = args.ramp {
             let tf = TransferFunction::ramp(lth, hth, high_op);
@@ -292,6 +299,8 @@ impl Job {
             scale: args.scale.unwrap_or(1.0),
             translate: args.translate.unwrap_or([0.0; 3]),
         };
+        settings.validate().context("the render settings")?;
+        raycast::validate_placement(&placement).context("the volume's placement (--rotate, --scale, --translate)")?;
         let lights = args.light.iter().map(|s| parse_light(s)).collect::<Result<Vec<_>>>()?;
         if let (Some(n), Some(f)) = (args.near, args.far)
             && n >= f
@@ -330,9 +339,18 @@ impl Job {
 
     /// The views of the job for a classified volume (cameras need the volume's place in the scene,
     /// which does not depend on the lights).
-    pub fn views_of(&self, volume: &Volume, opacity: &voxray_core::transfer::OpacityVolume) -> Vec<ViewJob> {
+    ///
+    /// Every view's camera is checked, and the frame's work bounded ([`Scene::check_work`]): a
+    /// render that would take for ever is refused with the range that would make it finish.
+    pub fn views_of(&self, volume: &Volume, opacity: &voxray_core::transfer::OpacityVolume) -> Result<Vec<ViewJob>> {
         let probe = self.scene(volume, opacity, None, &[]);
-        self.views(probe.center(), probe.radius())
+        let (w, h) = self.size;
+        probe.check_work(w, h).context("the render is not bounded work")?;
+        let views = self.views(probe.center(), probe.radius());
+        for v in &views {
+            raycast::validate_camera(&v.camera).with_context(|| format!("the camera of view {}", v.label))?;
+        }
+        Ok(views)
     }
 
     /// The same job with another method.
@@ -466,9 +484,12 @@ impl Job {
     }
 
     /// Filters (if asked), classifies, and builds the coding array the job's method needs.
-    pub fn prepare(&self, volume: &Volume) -> Prepared {
+    pub fn prepare(&self, volume: &Volume) -> Result<Prepared> {
         let t = std::time::Instant::now();
-        let filtered = self.diffusion(volume).map(|d| voxray_core::filter::diffuse(volume, &d));
+        let filtered = match self.diffusion(volume) {
+            Some(d) => Some(voxray_core::filter::diffuse(volume, &d).context("--denoise")?),
+            None => None,
+        };
         let filter_ms = t.elapsed().as_secs_f64() * 1e3;
         let t = std::time::Instant::now();
         let opacity = voxray_core::transfer::classify(filtered.as_ref().unwrap_or(volume), &self.tf);
@@ -477,7 +498,7 @@ impl Job {
             Prepared { volume: filtered, opacity, coding: None, classify_ms, encode_ms: 0.0, cached: false, filter_ms };
         (prep.coding, prep.cached, prep.encode_ms) =
             self.code(prep.classified(volume), &prep.opacity, self.settings.method);
-        prep
+        Ok(prep)
     }
 
     /// The coding array `method` needs for a classified volume (`volume` is the one classified),
@@ -505,7 +526,7 @@ impl Job {
                 Err(_) => {
                     let c = Coding::build(opacity, e, self.edc_bound);
                     if let Err(err) = voxray_io::cache::save(&path, &key, &c) {
-                        eprintln!("voxray: warning: cannot write the encoding cache {}: {err}", path.display());
+                        note!("voxray: warning: cannot write the encoding cache {}: {err}", path.display());
                     }
                     c
                 }

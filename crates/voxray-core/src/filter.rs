@@ -10,7 +10,38 @@
 
 use rayon::prelude::*;
 
-use crate::volume::{Scalars, ValueScaling, Volume};
+use crate::volume::{Scalars, ValueScaling, Volume, VolumeError};
+
+/// Why a diffusion cannot run.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum FilterError {
+    /// κ is not a positive finite number.
+    #[error("the edge threshold κ = {0} must be a positive finite number")]
+    Kappa(f64),
+    /// λ is outside (0, 1/6].
+    #[error("the step size λ = {0} must be above 0 and at most 1/6 (larger steps are unstable and amplify noise)")]
+    Lambda(f64),
+    /// The physical values do not fit the filter's `f32` arithmetic.
+    #[error("physical values up to {0:e} do not fit the filter's 32-bit floats (at most {max:e})", max = f32::MAX)]
+    Range(f64),
+    /// The filtered voxels do not form a volume (cannot happen for valid parameters; reported, not
+    /// assumed).
+    #[error("the filtered volume: {0}")]
+    Volume(#[from] VolumeError),
+}
+
+impl Diffusion {
+    /// Checks κ and λ.
+    pub fn validate(&self) -> Result<(), FilterError> {
+        if !(self.kappa.is_finite() && self.kappa > 0.0) {
+            return Err(FilterError::Kappa(self.kappa));
+        }
+        if !(self.lambda > 0.0 && self.lambda <= MAX_LAMBDA) {
+            return Err(FilterError::Lambda(self.lambda));
+        }
+        Ok(())
+    }
+}
 
 /// Parameters of the diffusion.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -27,13 +58,23 @@ pub struct Diffusion {
 pub const MAX_LAMBDA: f64 = 1.0 / 6.0;
 
 /// Runs the diffusion and returns an f32 volume of physical values with the same geometry.
-pub fn diffuse(volume: &Volume, p: &Diffusion) -> Volume {
+///
+/// Fails for parameters [`Diffusion::validate`] refuses and for physical values beyond `f32`.
+pub fn diffuse(volume: &Volume, p: &Diffusion) -> Result<Volume, FilterError> {
+    p.validate()?;
+    let (lo, hi) = volume.physical_range();
+    let largest = lo.abs().max(hi.abs());
+    if largest > f64::from(f32::MAX) / 8.0 {
+        return Err(FilterError::Range(largest));
+    }
     let [nx, ny, nz] = volume.dims();
     let plane = nx * ny;
     let s = volume.scaling();
     let mut u: Vec<f32> = (0..volume.len()).map(|i| s.apply(volume.scalars().get_f64(i)) as f32).collect();
-    let lambda = p.lambda.clamp(0.0, MAX_LAMBDA) as f32;
-    let inv_k2 = if p.kappa > 0.0 { (1.0 / (p.kappa * p.kappa)) as f32 } else { f32::INFINITY };
+    let lambda = p.lambda as f32;
+    // 1/κ² saturates at f32::MAX rather than becoming infinite, so that g(0) is 0·e⁰ = 0 and never
+    // 0·∞ = NaN for a tiny κ (which makes every difference an edge: nothing is smoothed).
+    let inv_k2 = (1.0 / (p.kappa * p.kappa)).min(f64::from(f32::MAX)) as f32;
     let g = |d: f32| d * (-(d * d) * inv_k2).exp();
     for _ in 0..p.iterations {
         let src = u.clone();
@@ -70,8 +111,7 @@ pub fn diffuse(volume: &Volume, p: &Diffusion) -> Volume {
     let g = volume.geometry();
     let spacing = [0, 1, 2].map(|i| g.world_from_index.col(i).length());
     let direction = [0, 1, 2].map(|r| [0, 1, 2].map(|c| g.world_from_index.col(c)[r] / spacing[c]));
-    Volume::new(volume.dims(), Scalars::F32(u), spacing, g.origin.to_array(), direction, ValueScaling::IDENTITY)
-        .unwrap_or_else(|e| unreachable!("diffusion keeps values finite and geometry valid: {e}"))
+    Ok(Volume::new(volume.dims(), Scalars::F32(u), spacing, g.origin.to_array(), direction, ValueScaling::IDENTITY)?)
 }
 
 #[cfg(test)]
@@ -90,7 +130,7 @@ mod tests {
             })
             .collect();
         let v = Volume::from_scalars([n, n, n], Scalars::F32(data)).unwrap();
-        let out = diffuse(&v, &Diffusion { iterations: 10, kappa: 10.0, lambda: 0.15 });
+        let out = diffuse(&v, &Diffusion { iterations: 10, kappa: 10.0, lambda: 0.15 }).unwrap();
         let Scalars::F32(u) = out.scalars() else { panic!() };
         let spread = |lo: usize, hi: usize| {
             let vals: Vec<f32> = (0..u.len()).filter(|i| (lo..hi).contains(&(i % n))).map(|i| u[i]).collect();
@@ -103,5 +143,18 @@ mod tests {
         assert!((m1 - m0) > 95.0, "the edge must stay: {m0} → {m1}");
         let (lo, hi) = out.physical_range();
         assert!(lo >= -3.0 && hi <= 103.0, "values stay in the input range");
+    }
+
+    #[test]
+    fn tiny_kappa_keeps_every_edge_and_bad_parameters_are_refused() {
+        // κ = 1e-30: 1/κ² overflows f32; every difference is an edge, so nothing moves (it was NaN).
+        let v = Volume::from_scalars([4, 4, 4], Scalars::U8((0..64).map(|i| (i * 37 % 251) as u8).collect())).unwrap();
+        let out = diffuse(&v, &Diffusion { iterations: 3, kappa: 1e-30, lambda: 0.1 }).unwrap();
+        let Scalars::F32(u) = out.scalars() else { panic!() };
+        assert!(u.iter().zip(0..).all(|(&x, i)| x == (i * 37 % 251) as f32));
+        for (kappa, lambda) in [(0.0, 0.1), (f64::NAN, 0.1), (-1.0, 0.1), (1.0, 0.0), (1.0, 0.2), (1.0, f64::NAN)] {
+            let p = Diffusion { iterations: 1, kappa, lambda };
+            assert!(diffuse(&v, &p).is_err(), "κ {kappa} λ {lambda}");
+        }
     }
 }

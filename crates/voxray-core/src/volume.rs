@@ -6,13 +6,39 @@
 //! The columns of `direction` are the world directions of the index axes. World ↔ index transforms
 //! live here and nowhere else.
 //!
-//! Invariant: a constructed `Volume` has non-zero dims whose product equals the voxel count, finite
-//! positive spacing, a finite non-singular direction matrix, finite scaling and no NaN or infinite
-//! voxel. Readers rely on [`Volume::new`] to enforce it.
+//! Invariant: a constructed `Volume` has non-zero dims whose product equals the voxel count, spacing
+//! within [`SPACING_RANGE`], a finite direction matrix whose unit columns span a parallelepiped of
+//! volume at least [`MIN_DIRECTION_VOLUME`] (no two index axes nearly parallel), finite scaling whose
+//! physical values stay finite, and no NaN or infinite voxel. Readers rely on [`Volume::new`] to
+//! enforce it.
 
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 use thiserror::Error;
+
+/// Voxel spacings a volume may have, in world units: wide enough for nanometres to light years
+/// given in millimetres, narrow enough that squares and products of positions stay finite and
+/// normal in `f64`.
+pub const SPACING_RANGE: (f64, f64) = (1e-12, 1e12);
+
+/// The smallest volume of the parallelepiped the direction's unit columns span (1 for orthogonal
+/// axes; `sin θ` for two axes θ apart): below it the index axes are too nearly parallel to place a
+/// voxel (a sheared CT gantry at 60° is 0.87).
+pub const MIN_DIRECTION_VOLUME: f64 = 1e-3;
+
+/// Bytes per voxel the render pipeline needs beyond the voxels as loaded, at its peak: classified
+/// opacity (2), per-voxel colour (up to 4), the coding array (1) and then either the encoder's
+/// temporaries (5) or, once rendering, the octants' leap codes (up to 8, one per octant of view
+/// directions used). The readers' memory budget counts these with the loaded voxels
+/// ([`pipeline_bytes`]).
+pub const PIPELINE_BYTES_PER_VOXEL: u128 = 15;
+
+/// The bytes loading, classifying, encoding and rendering `voxels` voxels stored as `ty` need at
+/// the peak: the voxels themselves and [`PIPELINE_BYTES_PER_VOXEL`] more for each. Saturates
+/// rather than overflowing, so an absurd count compares as too large.
+pub fn pipeline_bytes(voxels: u128, ty: ScalarType) -> u128 {
+    voxels.saturating_mul(ty.size() as u128 + PIPELINE_BYTES_PER_VOXEL)
+}
 
 /// Voxels per parallel task of the whole-volume scans.
 const CHUNK: usize = 1 << 16;
@@ -288,14 +314,17 @@ pub enum VolumeError {
         /// Voxels supplied.
         actual: usize,
     },
-    /// Spacing not finite and positive.
-    #[error("spacing {0:?} must be finite and positive on every axis")]
+    /// Spacing not within [`SPACING_RANGE`].
+    #[error("spacing {0:?} must be between {lo:e} and {hi:e} on every axis", lo = SPACING_RANGE.0, hi = SPACING_RANGE.1)]
     Spacing([f64; 3]),
     /// Origin not finite.
     #[error("origin {0:?} must be finite")]
     Origin([f64; 3]),
-    /// Direction matrix not finite or singular.
-    #[error("direction matrix {0:?} must be finite and non-singular")]
+    /// Direction matrix not finite, or (nearly) singular.
+    #[error(
+        "direction matrix {0:?} must be finite with index axes that are not (nearly) parallel: the volume \
+         its unit columns span must be at least {MIN_DIRECTION_VOLUME}"
+    )]
     Direction([[f64; 3]; 3]),
     /// Value scaling not finite or zero slope.
     #[error("value scaling slope {slope} intercept {intercept} must be finite with a non-zero slope")]
@@ -304,6 +333,19 @@ pub enum VolumeError {
         slope: f64,
         /// Intercept.
         intercept: f64,
+    },
+    /// The value scaling takes a stored value to an infinite physical one.
+    #[error(
+        "value scaling slope {slope:e} intercept {intercept:e} takes the stored value {stored} to an infinite \
+         physical value"
+    )]
+    Overflow {
+        /// Slope.
+        slope: f64,
+        /// Intercept.
+        intercept: f64,
+        /// The stored value that overflows.
+        stored: f64,
     },
     /// A NaN or infinite voxel.
     #[error("voxel {index} (x {x}, y {y}, z {z}) is NaN or infinite; float volumes must be finite")]
@@ -350,15 +392,17 @@ impl Volume {
         if expected != scalars.len() {
             return Err(VolumeError::Length { dims, expected, actual: scalars.len() });
         }
-        if spacing.iter().any(|s| !s.is_finite() || *s <= 0.0) {
+        if spacing.iter().any(|s| !(SPACING_RANGE.0..=SPACING_RANGE.1).contains(s)) {
             return Err(VolumeError::Spacing(spacing));
         }
         if origin.iter().any(|o| !o.is_finite()) {
             return Err(VolumeError::Origin(origin));
         }
         let m = DMat3::from_cols_array_2d(&direction).transpose();
-        let det = m.determinant();
-        if !m.is_finite() || !det.is_finite() || det.abs() < 1e-12 {
+        // The determinant of the unit columns: the volume of the parallelepiped they span.
+        let lengths = m.x_axis.length() * m.y_axis.length() * m.z_axis.length();
+        let det = m.determinant() / lengths;
+        if !m.is_finite() || !det.is_finite() || det.abs() < MIN_DIRECTION_VOLUME {
             return Err(VolumeError::Direction(direction));
         }
         if !scaling.slope.is_finite() || !scaling.intercept.is_finite() || scaling.slope == 0.0 {
@@ -369,6 +413,13 @@ impl Volume {
             let y = (index / dims[0]) % dims[1];
             let z = index / (dims[0] * dims[1]);
             return Err(VolumeError::NonFinite { index, x, y, z });
+        }
+        if scaling != ValueScaling::IDENTITY {
+            // The physical values are finite when the extremes' are (the scaling is linear).
+            let (lo, hi) = scalars.min_max().unwrap_or((0.0, 0.0));
+            if let Some(stored) = [lo, hi].into_iter().find(|&x| !scaling.apply(x).is_finite()) {
+                return Err(VolumeError::Overflow { slope: scaling.slope, intercept: scaling.intercept, stored });
+            }
         }
         Ok(Volume {
             dims,

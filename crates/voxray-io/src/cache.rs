@@ -107,7 +107,17 @@ pub fn save(path: &Path, key: &Key, coding: &Coding) -> std::io::Result<()> {
     let sum = blake3::hash(&b);
     b.extend_from_slice(sum.as_bytes());
     if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)?;
+        // Private: the codes say what the data hold.
+        let mut builder = std::fs::DirBuilder::new();
+        builder.recursive(true);
+        #[cfg(unix)]
+        std::os::unix::fs::DirBuilderExt::mode(&mut builder, 0o700);
+        builder.create(dir)?;
+    }
+    // Replace only a regular file (or nothing): never a device, a FIFO or a directory someone put
+    // where an entry goes.
+    if let Some(kind) = crate::common::not_regular(path) {
+        return Err(std::io::Error::other(format!("{} is {kind}, not a cache entry; left alone", path.display())));
     }
     let tmp = path.with_extension(format!("tmp{}", std::process::id()));
     let mut f = std::fs::File::create(&tmp)?;
@@ -129,12 +139,26 @@ fn encoder_code(e: Encoder) -> u8 {
 }
 
 /// Reads the coding cached at `path` if it is intact and was made for `key` and `dims`.
+///
+/// Only a regular file is read (a FIFO, device or directory in its place is a [`Miss::Corrupt`]),
+/// and only when its length is the one `dims` make: a cache file is never read past that.
 pub fn load(path: &Path, key: &Key, dims: [usize; 3]) -> Result<Coding, Miss> {
-    let b = match std::fs::read(path) {
-        Ok(b) => b,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(Miss::Absent),
+    let voxels = dims.iter().try_fold(1u64, |a, &d| a.checked_mul(d as u64)).ok_or(Miss::Stale)?;
+    let whole = voxels.checked_add(HEADER as u64 + 32).ok_or(Miss::Stale)?;
+    let (file, len) = match crate::common::open_regular(path, &crate::ReadOptions::with_budget(u64::MAX)) {
+        Ok(f) => f,
+        Err(crate::ReadError::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {
+            return Err(Miss::Absent);
+        }
         Err(e) => return Err(Miss::Corrupt(e.to_string())),
     };
+    if len < whole {
+        return Err(Miss::Truncated);
+    }
+    if len > whole {
+        return Err(Miss::Corrupt(format!("{len} bytes where a coding of {voxels} voxels takes {whole}")));
+    }
+    let b = crate::common::read_up_to(path, file, whole).map_err(|e| Miss::Corrupt(e.to_string()))?;
     if b.len() < HEADER + 32 {
         return Err(Miss::Truncated);
     }

@@ -21,7 +21,7 @@ use dicom_object::{DefaultDicomObject, FileMetaTable, OpenFileOptions};
 use voxray_core::Volume;
 use voxray_core::volume::{ScalarType, Scalars, ValueScaling};
 
-use crate::common::{Endian, check_size, decode_scalars, read_file, slice_voxels};
+use crate::common::{Endian, check_inside, check_size, decode_vec, open_regular, read_file, read_up_to, slice_voxels};
 use crate::{ReadError, ReadOptions};
 
 const FORMAT: &str = "DICOM";
@@ -55,27 +55,59 @@ struct Slice {
 
 /// Reads the DICOM series in directory `dir` into a RAS+ volume.
 pub fn read_series(dir: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> {
-    // Read the slices, in name order (the stacking order comes from the positions).
+    if let Some(root) = &opts.root {
+        check_inside(dir, root)?;
+    }
     let io = |e| ReadError::io(dir, e);
     let mut paths =
         std::fs::read_dir(dir).map_err(io)?.map(|e| e.map(|e| e.path())).collect::<Result<Vec<_>, _>>().map_err(io)?;
-    paths.retain(|p| p.is_file());
     paths.sort();
+
+    // 1. Which files are slices, told by their first bytes (or a DICOM name) alone: a stray file
+    //    costs a read of 132 bytes, whatever its size. A file named as a slice must be one, so that
+    //    a series loads whole or not at all.
+    let mut candidates = Vec::new();
+    for p in &paths {
+        let meta = std::fs::metadata(p).map_err(|e| ReadError::io(p, e))?;
+        if meta.is_dir() {
+            continue;
+        }
+        let (file, _) = open_regular(p, opts)?;
+        let head = read_up_to(p, file, 132)?;
+        if head.get(128..132) == Some(b"DICM") || head.get(..4) == Some(b"DICM") {
+            candidates.push(p);
+        } else if has_dicom_name(p) {
+            return Err(ReadError::Magic {
+                path: p.clone(),
+                format: FORMAT,
+                what: format!(
+                    "the file is named as a DICOM slice but has no `DICM` magic ({} bytes; truncated?); a series \
+                     loads whole or not at all",
+                    head.len()
+                ),
+            });
+        }
+    }
+
+    // 2. Read the slices, in name order (the stacking order comes from the positions); once the
+    //    first is read, the whole series' size is checked against the budget.
     let mut slices = Vec::new();
     let mut held = 0u128;
-    for p in &paths {
-        if let Some(s) = read_slice(p, opts)? {
-            held += s.pixels.len() as u128;
-            if held > opts.max_bytes as u128 {
-                return Err(ReadError::TooLarge {
-                    path: dir.to_path_buf(),
-                    what: format!("the pixels of {} slices", slices.len() + 1),
-                    bytes: held,
-                    cap: opts.max_bytes,
-                });
-            }
-            slices.push(s);
+    for p in &candidates {
+        let Some(s) = read_slice(p, opts)? else { continue };
+        if slices.is_empty() {
+            check_size(dir, [s.cols, s.rows, candidates.len() as u64], s.ty, opts)?;
         }
+        held += s.pixels.len() as u128;
+        if held > opts.max_bytes as u128 {
+            return Err(ReadError::TooLarge {
+                path: dir.to_path_buf(),
+                what: format!("the pixels of {} slices", slices.len() + 1),
+                bytes: held,
+                cap: opts.max_bytes,
+            });
+        }
+        slices.push(s);
     }
     let Some(first) = slices.first() else {
         return Err(ReadError::Series {
@@ -190,8 +222,7 @@ pub fn read_series(dir: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> 
     for s in slices {
         bytes.extend_from_slice(&s.pixels);
     }
-    let stored = decode_scalars(dir, &bytes, ty, Endian::Little)?;
-    drop(bytes);
+    let stored = decode_vec(dir, bytes, ty, Endian::Little)?;
     let (scalars, scaling) = if same_scaling {
         (stored, scaling)
     } else {
@@ -206,20 +237,39 @@ pub fn read_series(dir: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> 
         .map_err(|source| ReadError::Volume { path: dir.to_path_buf(), source })
 }
 
-/// Reads one file: `None` when it is not DICOM (or is a DICOMDIR), else its slice.
+/// Whether a file's name says it is a DICOM slice (`.dcm`, `.dicom`, `.ima`).
+fn has_dicom_name(path: &Path) -> bool {
+    path.extension().is_some_and(|e| ["dcm", "dicom", "ima"].iter().any(|x| e.eq_ignore_ascii_case(x)))
+}
+
+/// Reads one file: `None` when it is a DICOMDIR, else its slice; an error when it does not start
+/// like a DICOM file.
 fn read_slice(path: &Path, opts: &ReadOptions) -> Result<Option<Slice>, ReadError> {
     let bytes = read_file(path, opts)?;
     // Part 10 files: `DICM` after a 128-byte preamble, or at the start without one.
     let start = match (bytes.get(128..132), bytes.get(..4)) {
         (Some(b"DICM"), _) => 128,
         (_, Some(b"DICM")) => 0,
-        _ => return Ok(None),
+        _ => {
+            return Err(ReadError::Magic {
+                path: path.to_path_buf(),
+                format: FORMAT,
+                what: "no `DICM` magic at byte 128 or 0".into(),
+            });
+        }
     };
     let body = &bytes[start..];
     let hdr = |what: String| ReadError::header(path, FORMAT, what);
+    let corrupt = |what: String| ReadError::Corrupt { path: path.to_path_buf(), what };
+
+    // The file meta group (explicit VR little endian) is walked before the parser reads it.
+    let meta_encoding = Encoding { explicit: true, big_endian: false };
+    let meta_end = scan_structure(&bytes, start + 4, meta_encoding, Some(0x0002))
+        .map_err(|e| hdr(format!("file meta group: {e}")))?;
 
     // The transfer syntax must be native, so that PixelData holds the samples themselves.
-    let meta = FileMetaTable::from_reader(body).map_err(|e| hdr(format!("file meta group: {e}")))?;
+    let meta = guard(path, || FileMetaTable::from_reader(body))
+        .and_then(|r| r.map_err(|e| hdr(format!("file meta group: {e}"))))?;
     if meta.media_storage_sop_class_uid() == uids::MEDIA_STORAGE_DIRECTORY_STORAGE {
         return Ok(None);
     }
@@ -233,10 +283,13 @@ fn read_slice(path: &Path, opts: &ReadOptions) -> Result<Option<Slice>, ReadErro
              e.g. `gdcmconv --raw IN OUT` or `dcmdjpeg IN OUT`"
         ),
     })?;
-    let obj = OpenFileOptions::new()
-        .read_preamble(ReadPreamble::Never)
-        .from_reader(body)
-        .map_err(|e| ReadError::Corrupt { path: path.to_path_buf(), what: format!("data set: {e}") })?;
+    // The data set is walked too, in its transfer syntax: every length within the file, sequences
+    // nested at most MAX_SEQUENCE_DEPTH deep. Only then does the parser (which recurses and
+    // allocates declared lengths) see it.
+    let encoding = Encoding { explicit: ts != uids::IMPLICIT_VR_LITTLE_ENDIAN, big_endian: endian == Endian::Big };
+    scan_structure(&bytes, meta_end, encoding, None).map_err(|e| corrupt(format!("data set: {e}")))?;
+    let obj = guard(path, || OpenFileOptions::new().read_preamble(ReadPreamble::Never).from_reader(body))
+        .and_then(|r| r.map_err(|e| corrupt(format!("data set: {e}"))))?;
 
     // The image attributes.
     let samples = int(&obj, path, tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?.unwrap_or(1);
@@ -338,6 +391,15 @@ fn read_slice(path: &Path, opts: &ReadOptions) -> Result<Option<Slice>, ReadErro
     }))
 }
 
+/// Runs the DICOM parser, turning a panic in it into an error naming the file (the walk before it
+/// keeps the inputs known to hurt it away; this is the second line).
+fn guard<T>(path: &Path, f: impl FnOnce() -> T) -> Result<T, ReadError> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).map_err(|_| ReadError::Corrupt {
+        path: path.to_path_buf(),
+        what: "the DICOM parser failed on this file".into(),
+    })
+}
+
 /// An optional non-negative integer attribute.
 fn int(obj: &DefaultDicomObject, path: &Path, tag: Tag, name: &str) -> Result<Option<u64>, ReadError> {
     let Some(e) = obj.element_opt(tag).map_err(|e| ReadError::header(path, FORMAT, format!("{name}: {e}")))? else {
@@ -375,4 +437,157 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+/// The deepest nesting of sequences a slice may have: real image headers nest a handful deep.
+/// Bounding it keeps the DICOM parser's recursion off the end of the stack.
+pub const MAX_SEQUENCE_DEPTH: usize = 24;
+
+/// How a part of a data set is encoded.
+#[derive(Clone, Copy, PartialEq, Eq)]
+struct Encoding {
+    explicit: bool,
+    big_endian: bool,
+}
+
+/// An open sequence or item while scanning a data set.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Open {
+    /// A sequence of items (`pixels`: an encapsulated pixel data sequence, whose items are raw
+    /// fragments).
+    Sequence { end: Option<usize>, encoding: Encoding, pixels: bool },
+    /// An item holding a nested data set.
+    Item { end: Option<usize>, encoding: Encoding },
+}
+
+impl Open {
+    fn end(&self) -> Option<usize> {
+        match *self {
+            Open::Sequence { end, .. } | Open::Item { end, .. } => end,
+        }
+    }
+    fn encoding(&self) -> Encoding {
+        match *self {
+            Open::Sequence { encoding, .. } | Open::Item { encoding, .. } => encoding,
+        }
+    }
+}
+
+/// Walks the elements of `data` (from `start`, until the end or, with `group_only`, the first
+/// element outside that group) without recursion or allocation beyond a stack of open sequences,
+/// checking that every element's declared length fits the bytes that hold it and that sequences
+/// nest at most [`MAX_SEQUENCE_DEPTH`] deep. Returns where the walk stopped.
+///
+/// The DICOM parser allocates a buffer of an element's declared length before reading it and
+/// recurses into nested sequences; this walk runs first, so that neither a lying length nor a
+/// deeply nested file reaches it.
+fn scan_structure(data: &[u8], start: usize, encoding: Encoding, group_only: Option<u16>) -> Result<usize, String> {
+    const UNDEFINED: u32 = 0xFFFF_FFFF;
+    let mut stack: Vec<Open> = Vec::new();
+    let mut pos = start;
+    loop {
+        // Close the defined-length sequences and items that end here.
+        while let Some(end) = stack.last().and_then(Open::end) {
+            if pos < end {
+                break;
+            }
+            if pos > end {
+                return Err(format!("an element runs past the end of its sequence or item at byte {end}"));
+            }
+            stack.pop();
+        }
+        if pos >= data.len() {
+            return Ok(pos);
+        }
+        let limit = stack.iter().rev().find_map(Open::end).unwrap_or(data.len());
+        let enc = stack.last().map_or(encoding, Open::encoding);
+        let u16_at = |o: usize| {
+            let b = [data[o], data[o + 1]];
+            if enc.big_endian { u16::from_be_bytes(b) } else { u16::from_le_bytes(b) }
+        };
+        let u32_at = |o: usize| {
+            let b = [data[o], data[o + 1], data[o + 2], data[o + 3]];
+            if enc.big_endian { u32::from_be_bytes(b) } else { u32::from_le_bytes(b) }
+        };
+        if pos + 8 > limit {
+            return Err(format!("an element header at byte {pos} runs past the end of the data"));
+        }
+        let (group, element) = (u16_at(pos), u16_at(pos + 2));
+        if let Some(g) = group_only
+            && stack.is_empty()
+            && group != g
+        {
+            return Ok(pos);
+        }
+        let tag = format!("({group:04X},{element:04X})");
+        let at = pos;
+        let fits = |from: usize, len: u32| {
+            from.checked_add(len as usize).filter(|&e| e <= limit).ok_or_else(|| {
+                format!(
+                    "element {tag} at byte {at} declares {len} bytes but only {} remain",
+                    limit.saturating_sub(from)
+                )
+            })
+        };
+        if group == 0xFFFE {
+            // Item and delimiters: a tag and a 4-byte length in every encoding.
+            let len = u32_at(pos + 4);
+            pos += 8;
+            match (element, stack.last().copied()) {
+                (0xE000, Some(Open::Sequence { pixels: true, .. })) => pos = fits(pos, len)?,
+                (0xE000, Some(Open::Sequence { encoding, .. })) => {
+                    let end = if len == UNDEFINED { None } else { Some(fits(pos, len)?) };
+                    stack.push(Open::Item { end, encoding });
+                }
+                (0xE00D, Some(Open::Item { end: None, .. })) | (0xE0DD, Some(Open::Sequence { end: None, .. })) => {
+                    stack.pop();
+                }
+                // A delimiter that closes nothing open: the parser skips it, as stray padding.
+                (0xE00D | 0xE0DD, _) => {}
+                _ => return Err(format!("item tag {tag} at byte {pos} outside a sequence")),
+            }
+            continue;
+        }
+        // An element: VR and length as the encoding says.
+        let (vr, len, header) = if enc.explicit {
+            let vr = [data[pos + 4], data[pos + 5]];
+            let long = matches!(
+                &vr,
+                b"OB" | b"OD" | b"OF" | b"OL" | b"OV" | b"OW" | b"SQ" | b"SV" | b"UC" | b"UN" | b"UR" | b"UT" | b"UV"
+            );
+            if long {
+                if pos + 12 > limit {
+                    return Err(format!("element {tag} at byte {pos}: its header runs past the end of the data"));
+                }
+                (vr, u32_at(pos + 8), 12)
+            } else {
+                (vr, u32::from(u16_at(pos + 6)), 8)
+            }
+        } else {
+            use dicom_core::dictionary::{DataDictionary, DataDictionaryEntry, VirtualVr};
+            let vr = match dicom_dictionary_std::StandardDataDictionary.by_tag(Tag(group, element)).map(|e| e.vr()) {
+                Some(VirtualVr::Exact(dicom_core::VR::SQ)) => *b"SQ",
+                _ => *b"UN",
+            };
+            (vr, u32_at(pos + 4), 8)
+        };
+        pos += header;
+        if &vr == b"SQ" || len == UNDEFINED {
+            // A sequence; undefined-length UN content is implicit VR little endian, and undefined-
+            // length pixel data is encapsulated.
+            let pixels = (group, element) == (0x7FE0, 0x0010) && &vr != b"SQ";
+            let encoding = if &vr == b"UN" && !pixels { Encoding { explicit: false, big_endian: false } } else { enc };
+            let end = if len == UNDEFINED { None } else { Some(fits(pos, len)?) };
+            stack.push(Open::Sequence { end, encoding, pixels });
+            let depth = stack.iter().filter(|o| matches!(o, Open::Sequence { .. })).count();
+            if depth > MAX_SEQUENCE_DEPTH {
+                return Err(format!(
+                    "sequences nest more than {MAX_SEQUENCE_DEPTH} deep at element {tag} (byte {pos}); image headers nest \
+                     a few deep"
+                ));
+            }
+        } else {
+            pos = fits(pos, len)?;
+        }
+    }
 }

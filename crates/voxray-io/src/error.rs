@@ -3,6 +3,8 @@
 use std::path::PathBuf;
 
 use thiserror::Error;
+
+use crate::common::human_bytes;
 use voxray_core::volume::VolumeError;
 
 /// Why a volume could not be read.
@@ -46,8 +48,12 @@ pub enum ReadError {
         /// Bytes found.
         found: u64,
     },
-    /// The volume would need more memory than the cap allows.
-    #[error("{}: {what} needs {bytes} bytes, more than the memory cap of {cap} bytes; raise the cap (--max-memory) if this is really intended", .path.display())]
+    /// The volume would need more memory than the budget allows.
+    #[error(
+        "{}: {what} needs {} ({bytes} bytes), more than the memory budget of {} ({cap} bytes); raise the budget if \
+         this is really intended",
+        .path.display(), human_bytes(*.bytes), human_bytes(*.cap as u128)
+    )]
     TooLarge {
         /// The file.
         path: PathBuf,
@@ -55,8 +61,34 @@ pub enum ReadError {
         what: String,
         /// Bytes needed (u128: absurd headers overflow u64).
         bytes: u128,
-        /// The cap.
+        /// The budget.
         cap: u64,
+    },
+    /// The path names something other than a regular file (after following symlinks).
+    #[error("{}: is {kind}, not a regular file; voxray reads volumes, headers and transfer functions from regular files only", .path.display())]
+    NotRegular {
+        /// The path.
+        path: PathBuf,
+        /// What it is: "a directory", "a FIFO (named pipe)", "a character device", …
+        kind: &'static str,
+    },
+    /// The path resolves outside the directory files may be opened from.
+    #[error("{}: resolves to {}, outside {}, the only directory files may be read from here", .path.display(), .resolved.display(), .root.display())]
+    OutsideRoot {
+        /// The path as given (or as a header names it).
+        path: PathBuf,
+        /// Where it resolves to.
+        resolved: PathBuf,
+        /// The root.
+        root: PathBuf,
+    },
+    /// Something is wrong with the data file a header names: the error names both.
+    #[error("{}: its data file {source}", .header.display())]
+    DataFile {
+        /// The header that names the data file.
+        header: PathBuf,
+        /// What is wrong with the data file (its message names it).
+        source: Box<ReadError>,
     },
     /// A valid file that uses a feature voxray does not read.
     #[error("{}: unsupported {format} feature: {what}", .path.display())]
@@ -104,6 +136,10 @@ impl ReadError {
     /// Shorthand for a [`ReadError::Header`].
     pub fn header(path: impl Into<PathBuf>, format: &'static str, what: impl Into<String>) -> Self {
         ReadError::Header { path: path.into(), format, what: what.into() }
+    }
+    /// `self` as an error of the data file `header` names.
+    pub fn in_data_file_of(self, header: impl Into<PathBuf>) -> Self {
+        ReadError::DataFile { header: header.into(), source: Box::new(self) }
     }
     /// Shorthand for a [`ReadError::Io`].
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {

@@ -1,9 +1,12 @@
 //! PNG output of rendered images (and reading PNGs back, for golden-image tests).
 //!
-//! Invariant: a PNG is written to a temporary file beside the target and renamed into place, so a
-//! reader never sees a half-written image.
+//! Invariant: a PNG that goes to a new path or over a regular file is written to a temporary file
+//! beside it and renamed into place, so a reader never sees a half-written image; one that goes to
+//! a character device or a pipe (`/dev/null`, `/dev/stdout`) is written into it in place, every
+//! write error reported; anything else (a directory, a block device, a socket) is refused. A
+//! device node is never replaced.
 
-use std::io::BufWriter;
+use std::io::Write;
 use std::path::Path;
 
 use voxray_core::image::Image;
@@ -36,7 +39,8 @@ pub fn write_png(path: &Path, image: &Image, gray: bool) -> Result<(), ImageErro
     write_png_bytes(path, image.width() as u32, image.height() as u32, &data, color)
 }
 
-/// Writes raw 8-bit pixels as PNG, atomically.
+/// Writes raw 8-bit pixels as PNG: atomically over a regular file or to a new path, in place into
+/// a character device or a pipe, refused anywhere else.
 pub fn write_png_bytes(
     path: &Path,
     width: u32,
@@ -44,24 +48,99 @@ pub fn write_png_bytes(
     data: &[u8],
     color: png::ColorType,
 ) -> Result<(), ImageError> {
-    let io = |source| ImageError::Io { path: path.to_path_buf(), source };
     let pngerr = |e: png::EncodingError| ImageError::Png { path: path.to_path_buf(), what: e.to_string() };
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let mut encoded = Vec::new();
     {
-        let file = std::fs::File::create(&tmp).map_err(io)?;
-        let mut enc = png::Encoder::new(BufWriter::new(file), width, height);
+        let mut enc = png::Encoder::new(&mut encoded, width, height);
         enc.set_color(color);
         enc.set_depth(png::BitDepth::Eight);
         let mut w = enc.write_header().map_err(pngerr)?;
         w.write_image_data(data).map_err(pngerr)?;
         w.finish().map_err(pngerr)?;
     }
-    std::fs::rename(&tmp, path).map_err(|e| {
+    write_output(path, &encoded)
+}
+
+/// Writes `bytes` to `path` as [`write_png_bytes`] does: atomically to a new path or over a
+/// regular file (through a symlink, over its target), in place into a character device or a FIFO,
+/// refused for anything else.
+pub fn write_output(path: &Path, bytes: &[u8]) -> Result<(), ImageError> {
+    let io = |source| ImageError::Io { path: path.to_path_buf(), source };
+    match std::fs::metadata(path) {
+        Ok(meta) if meta.is_file() => {
+            // Replace the file the path resolves to, so a symlink keeps pointing at the image.
+            let target = path.canonicalize().map_err(io)?;
+            write_atomic(&target, bytes).map_err(io)
+        }
+        Ok(meta) => write_special(path, meta.file_type(), bytes),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => write_atomic(path, bytes).map_err(io),
+        Err(e) => Err(io(e)),
+    }
+}
+
+/// Writes `bytes` to a temporary file beside `path` and renames it over `path`.
+fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let written = (|| {
+        let mut file = std::fs::File::create(&tmp)?;
+        file.write_all(bytes)?;
+        file.sync_all()
+    })();
+    written.and_then(|()| std::fs::rename(&tmp, path)).inspect_err(|_| {
         let _ = std::fs::remove_file(&tmp);
-        io(e)
     })
+}
+
+/// Writes into an existing path that is not a regular file: a character device or a FIFO in
+/// place; a directory, block device or socket is refused.
+fn write_special(path: &Path, ft: std::fs::FileType, bytes: &[u8]) -> Result<(), ImageError> {
+    let io = |source| ImageError::Io { path: path.to_path_buf(), source };
+    let refuse = |what: &str| {
+        io(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("is {what}; write the image to a regular file, a character device or a pipe"),
+        ))
+    };
+    if ft.is_dir() {
+        return Err(refuse("a directory"));
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::{FileTypeExt, OpenOptionsExt};
+        if !(ft.is_char_device() || ft.is_fifo()) {
+            return Err(refuse(if ft.is_block_device() { "a block device" } else { "a socket" }));
+        }
+        // Opened without blocking, so a FIFO nobody reads fails at once (ENXIO) instead of
+        // hanging; once open, writes block again as they should.
+        let mut file = std::fs::OpenOptions::new().write(true).custom_flags(libc::O_NONBLOCK).open(path).map_err(io)?;
+        set_blocking(&file).map_err(io)?;
+        file.write_all(bytes).and_then(|()| file.flush()).map_err(io)
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = bytes;
+        Err(refuse("not a regular file"))
+    }
+}
+
+/// Clears `O_NONBLOCK` on an open file.
+#[cfg(unix)]
+fn set_blocking(file: &std::fs::File) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    let fd = file.as_raw_fd();
+    // SAFETY: fcntl with F_GETFL/F_SETFL on a descriptor this function borrows open; no memory is
+    // passed.
+    let flags = unsafe { libc::fcntl(fd, libc::F_GETFL) };
+    if flags < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: as above.
+    if unsafe { libc::fcntl(fd, libc::F_SETFL, flags & !libc::O_NONBLOCK) } < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
 }
 
 /// Reads an 8-bit RGB or gray PNG into an [`Image`] (alpha 1).

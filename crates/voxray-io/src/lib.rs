@@ -80,6 +80,25 @@ impl Format {
     }
 }
 
+/// Reads a UTF-8 text file (a transfer function, say) of at most `max` bytes: a regular file only,
+/// inside [`ReadOptions::root`] where one is set.
+pub fn read_text(path: &Path, max: u64, opts: &ReadOptions) -> Result<String, ReadError> {
+    let (file, len) = common::open_regular(path, opts)?;
+    if len > max {
+        return Err(ReadError::TooLarge {
+            path: path.to_path_buf(),
+            what: "reading the file".into(),
+            bytes: len as u128,
+            cap: max,
+        });
+    }
+    let bytes = common::read_up_to(path, file, len)?;
+    String::from_utf8(bytes).map_err(|e| ReadError::Corrupt {
+        path: path.to_path_buf(),
+        what: format!("not UTF-8 text (byte {} is not part of a UTF-8 character)", e.utf8_error().valid_up_to()),
+    })
+}
+
 /// Loads a volume whose format is told by its name (see [`Format::from_path`]).
 ///
 /// A single `.dcm` file loads the series in its directory.
@@ -91,8 +110,12 @@ pub fn load(path: &Path, opts: &ReadOptions) -> Result<(Volume, Format), ReadErr
         Format::MetaImage => metaimage::read(path, opts)?,
         Format::Vti => vti::read(path, opts)?,
         Format::Dicom => {
-            let dir = if path.is_dir() { path } else { path.parent().unwrap_or(Path::new(".")) };
-            dicom::read_series(dir, opts)?
+            if !path.is_dir() {
+                // A `.dcm` names its directory; it must itself be a slice of it (a regular file).
+                common::open_regular(path, opts)?;
+            }
+            let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+            dicom::read_series(if path.is_dir() { path } else { parent }, opts)?
         }
         Format::Raw => return Err(ReadError::UnknownFormat { path: path.to_path_buf() }),
     };

@@ -9,14 +9,15 @@
 //! [`check_size`] before any buffer for them exists, and compressed data inflates to exactly the size
 //! `DimSize` × `ElementType` promises.
 
-use std::io::{self, Write};
+use std::fs::File;
+use std::io::{self, BufRead, BufReader, Read, Seek, SeekFrom, Write};
 use std::path::Path;
 use std::str::FromStr;
 
-use voxray_core::volume::{ScalarType, ValueScaling, Volume};
+use voxray_core::volume::{ScalarType, Scalars, ValueScaling, Volume};
 
 use crate::common::{
-    Compression, check_size, decode_scalars, encode_scalars, inflate_exact, is_gzip, read_file, slice_voxels,
+    Compression, check_size, encode_scalars, inflate_scalars, is_gzip, open_regular, read_head, read_scalars,
 };
 use crate::{Endian, ReadError, ReadOptions};
 
@@ -124,9 +125,9 @@ fn parse_header<'a>(path: &'a Path, bytes: &[u8]) -> Result<(Fields<'a>, usize),
 
 /// Reads a MetaImage `.mha` or `.mhd` volume (see the module docs).
 pub fn read(path: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> {
-    // 1. The header (and, for LOCAL data, the voxels after it).
-    let file = read_file(path, opts)?;
-    let (f, header_len) = parse_header(path, &file)?;
+    // 1. The header, from the file's first MAX_HEADER_BYTES; the voxels are read as a stream.
+    let (file, file_len, head) = read_head(path, opts)?;
+    let (f, header_len) = parse_header(path, &head)?;
     let header = |what: String| ReadError::header(path, FORMAT, what);
     let unsupported = |what: String| ReadError::Unsupported { path: path.to_path_buf(), format: FORMAT, what };
 
@@ -169,7 +170,7 @@ pub fn read(path: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> {
         return Err(unsupported("ASCII voxels (BinaryData = False)".into()));
     }
     let endian = if f.flag(&["ElementByteOrderMSB", "BinaryDataByteOrderMSB"])? { Endian::Big } else { Endian::Little };
-    let (_, len) = check_size(path, dims, ty, opts)?;
+    let (count, len) = check_size(path, dims, ty, opts)?;
 
     // 3. Placement, in LPS: spacing (ElementSize stands in), origin and direction.
     let spacing = f.list::<f64>(&["ElementSpacing", "ElementSize"], n)?.unwrap_or_else(|| vec![1.0; n]);
@@ -195,52 +196,71 @@ pub fn read(path: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> {
         )));
     }
     let data_path = if local { path.to_path_buf() } else { path.parent().unwrap_or(Path::new("")).join(data_name) };
-    let external;
-    let data: &[u8] = if local {
-        &file
-    } else {
-        external = read_file(&data_path, opts)?;
-        &external
-    };
+    let (data_file, data_len) =
+        if local { (file, file_len) } else { open_regular(&data_path, opts).map_err(|e| e.in_data_file_of(path))? };
 
     // 5. HeaderSize, as MetaIO reads it: where the voxels start, counted from the start of the data
     //    file (the .mha itself for LOCAL), or -1 for "the last bytes of the file".
     let compressed = f.flag(&["CompressedData"])?;
     let packed = f.list::<u64>(&["CompressedDataSize"], 1)?.and_then(|v| v.first().copied());
     // The bytes the voxels occupy in the file, where known.
-    let stored = if compressed { packed.map(|p| p as usize) } else { Some(len) };
+    let stored = if compressed { packed } else { Some(len as u64) };
     let start = match f.list::<i64>(&["HeaderSize"], 1)?.as_deref() {
         None | Some([0]) => {
             if local {
-                header_len
+                header_len as u64
             } else {
                 0
             }
         }
         Some([-1]) => match stored {
-            Some(s) => data.len().saturating_sub(s),
+            Some(s) => data_len.saturating_sub(s),
             None => {
                 return Err(header("HeaderSize = -1 with compressed data needs CompressedDataSize".into()));
             }
         },
-        Some([h]) if *h > 0 => *h as usize,
+        Some([h]) if *h > 0 => *h as u64,
         Some(h) => {
             return Err(header(format!("HeaderSize = {h:?}; expected -1 or a byte count ≥ 0")));
         }
     };
 
-    // 6. Decode: zlib (or gzip) inflates to exactly `len` bytes; raw voxels are sliced in place.
-    let scalars = if compressed {
-        // The stream delimits itself, so CompressedDataSize does not cut it short: vtk-data's
-        // frogtissue.mhd states 260020 bytes for its 262087-byte stream.
-        let packed = data.get(start..).unwrap_or_default();
-        let kind = if is_gzip(packed) { Compression::Gzip } else { Compression::Zlib };
-        decode_scalars(&data_path, &inflate_exact(&data_path, packed, kind, len)?, ty, endian)?
-    } else {
-        decode_scalars(&data_path, slice_voxels(&data_path, data, start, len)?, ty, endian)?
-    };
+    // 6. Decode: zlib (or gzip) inflates to exactly `len` bytes; raw voxels are read in place.
+    let scalars = read_voxels(&data_path, data_file, data_len, start, compressed, count, ty, endian)
+        .map_err(|e| if local { e } else { e.in_data_file_of(path) })?;
     Volume::new(dims.map(|d| d as usize), scalars, spacing, origin, direction, ValueScaling::IDENTITY)
         .map_err(|source| ReadError::Volume { path: path.to_path_buf(), source })
+}
+
+/// Reads `count` voxels of `ty` that start `start` bytes into `file` (`len` bytes long), raw or
+/// compressed, straight into their buffer.
+#[allow(clippy::too_many_arguments)]
+fn read_voxels(
+    path: &Path,
+    file: File,
+    len: u64,
+    start: u64,
+    compressed: bool,
+    count: usize,
+    ty: ScalarType,
+    endian: Endian,
+) -> Result<Scalars, ReadError> {
+    let io = |e: io::Error| ReadError::io(path, e);
+    let nbytes = count as u64 * ty.size() as u64;
+    let available = len.saturating_sub(start);
+    let mut reader = BufReader::new(file);
+    reader.seek(SeekFrom::Start(start.min(len))).map_err(io)?;
+    if compressed {
+        // The stream delimits itself, so CompressedDataSize does not cut it short: vtk-data's
+        // frogtissue.mhd states 260020 bytes for its 262087-byte stream.
+        let kind = if is_gzip(reader.fill_buf().map_err(io)?) { Compression::Gzip } else { Compression::Zlib };
+        inflate_scalars(path, reader.take(available), kind, 0, count, ty, endian)
+    } else {
+        if available < nbytes {
+            return Err(ReadError::Truncated { path: path.to_path_buf(), expected: nbytes, found: available });
+        }
+        read_scalars(path, reader, count, ty, endian, &io)
+    }
 }
 
 /// Writes `volume` as a little-endian `.mha` with attached voxels, zlib-compressed when

@@ -13,9 +13,9 @@ use std::io::{self, BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 
 use flate2::read::MultiGzDecoder;
-use voxray_core::volume::{ScalarType, ValueScaling, Volume};
+use voxray_core::volume::{ScalarType, Scalars, ValueScaling, Volume};
 
-use crate::common::{check_size, decode_scalars, encode_scalars, is_gzip};
+use crate::common::{check_size, encode_scalars, is_gzip, not_regular, open_regular, read_scalars};
 use crate::{Endian, ReadError, ReadOptions};
 
 const FORMAT: &str = "NIfTI";
@@ -185,8 +185,8 @@ struct Source {
 }
 
 impl Source {
-    fn open(path: &Path) -> Result<Source, ReadError> {
-        let mut file = BufReader::new(File::open(path).map_err(|e| ReadError::io(path, e))?);
+    fn open(path: &Path, opts: &ReadOptions) -> Result<Source, ReadError> {
+        let mut file = BufReader::new(open_regular(path, opts)?.0);
         let gzip = is_gzip(file.fill_buf().map_err(|e| ReadError::io(path, e))?);
         let reader: Box<dyn Read> = if gzip { Box::new(MultiGzDecoder::new(file)) } else { Box::new(file) };
         Ok(Source { path: path.to_path_buf(), gzip, reader })
@@ -217,37 +217,36 @@ impl Source {
         }
     }
 
-    /// Reads the `len` voxel bytes (already checked against `opts`) that start `offset` bytes into
-    /// the file, the first `prefix.len()` bytes of which are already read.
+    /// Reads the `count` voxels of `ty` (their size already checked against the budget) that start
+    /// `offset` bytes into the file, the first `prefix.len()` bytes of which are already read,
+    /// straight into the voxel buffer.
     fn read_voxels(
         &mut self,
         prefix: &[u8],
         offset: u64,
-        len: usize,
-        opts: &ReadOptions,
-    ) -> Result<Vec<u8>, ReadError> {
-        let mut data = Vec::new();
-        data.try_reserve_exact(len).map_err(|_| ReadError::TooLarge {
-            path: self.path.clone(),
-            what: "the voxel buffer (the allocation failed)".into(),
-            bytes: len as u128,
-            cap: opts.max_bytes,
-        })?;
-        match prefix.get(offset as usize..) {
-            // The header read ran into the voxels: keep those bytes.
-            Some(head) => data.extend_from_slice(head.get(..len).unwrap_or(head)),
-            // Extensions (or padding) between the header and the voxels: skip them.
-            None => self.skip(offset - prefix.len() as u64)?,
-        }
-        let rest = (len - data.len()) as u64;
-        self.read_into(&mut data, rest)?;
-        if data.len() < len {
-            return Err(ReadError::Truncated {
-                path: self.path.clone(),
-                expected: len as u64,
-                found: data.len() as u64,
-            });
-        }
+        count: usize,
+        ty: ScalarType,
+        endian: Endian,
+    ) -> Result<Scalars, ReadError> {
+        let len = count as u64 * ty.size() as u64;
+        // The header read ran into the voxels: those bytes come first; otherwise extensions (or
+        // padding) between the header and the voxels are skipped.
+        let head = match prefix.get(offset as usize..) {
+            Some(head) => head.get(..len as usize).unwrap_or(head),
+            None => {
+                self.skip(offset - prefix.len() as u64)?;
+                &[]
+            }
+        };
+        let (path, gzip) = (self.path.clone(), self.gzip);
+        let fail = |e: io::Error| {
+            if gzip {
+                ReadError::Corrupt { path: path.clone(), what: format!("gzip stream: {e}") }
+            } else {
+                ReadError::io(&path, e)
+            }
+        };
+        let scalars = read_scalars(&self.path, head.chain(&mut self.reader), count, ty, endian, &fail)?;
         // Drive a gzip stream one byte further, so that a damaged end (checksum, cut trailer) shows;
         // data past the promised volume stays undecompressed.
         if self.gzip
@@ -255,7 +254,7 @@ impl Source {
         {
             return Err(ReadError::Corrupt { path: self.path.clone(), what: format!("gzip stream end: {e}") });
         }
-        Ok(data)
+        Ok(scalars)
     }
 }
 
@@ -271,7 +270,7 @@ pub fn read(path: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> {
     let hdr_path = if is_img { companion(path, "hdr")? } else { path.to_path_buf() };
 
     // 2. Decode the header from the first 540 bytes (enough for both versions).
-    let mut src = Source::open(&hdr_path)?;
+    let mut src = Source::open(&hdr_path, opts)?;
     let mut prefix = Vec::new();
     src.read_into(&mut prefix, 540)?;
     let h = parse_header(&hdr_path, &prefix)?;
@@ -279,7 +278,7 @@ pub fn read(path: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> {
     // 3. Size, type and offset, all checked before any voxel buffer exists.
     let dims = dims(&hdr_path, &h)?;
     let ty = scalar_type(&hdr_path, h.datatype)?;
-    let (_, len) = check_size(&hdr_path, dims, ty, opts)?;
+    let (count, _) = check_size(&hdr_path, dims, ty, opts)?;
     let offset = h.vox_offset;
     let min_offset = if h.single_file { h.size as f64 } else { 0.0 };
     if !(offset.is_finite() && offset >= min_offset && offset.fract() == 0.0) {
@@ -291,14 +290,14 @@ pub fn read(path: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> {
     }
 
     // 4. The first volume: after vox_offset in this file (n+1, n+2) or in the `.img` (ni1, ni2).
-    let (data_path, bytes) = if h.single_file {
-        (hdr_path.clone(), src.read_voxels(&prefix, offset as u64, len, opts)?)
+    let scalars = if h.single_file {
+        src.read_voxels(&prefix, offset as u64, count, ty, h.endian)?
     } else {
         let img = companion(&hdr_path, "img")?;
-        let bytes = Source::open(&img)?.read_voxels(&[], offset as u64, len, opts)?;
-        (img, bytes)
+        Source::open(&img, opts)
+            .and_then(|mut s| s.read_voxels(&[], offset as u64, count, ty, h.endian))
+            .map_err(|e| e.in_data_file_of(&hdr_path))?
     };
-    let scalars = decode_scalars(&data_path, &bytes, ty, h.endian)?;
 
     // 5. Value scaling: a zero or non-finite slope means none, as the standard says.
     let scaling = if h.scl_slope == 0.0 || !h.scl_slope.is_finite() {
@@ -398,11 +397,24 @@ fn companion(path: &Path, ext: &str) -> Result<PathBuf, ReadError> {
     let ext = if upper { ext.to_ascii_uppercase() } else { ext.to_string() };
     let gz = if upper { "GZ" } else { "gz" };
     let candidates = [format!("{stem}.{ext}"), format!("{stem}.{ext}.{gz}")].map(|n| path.with_file_name(n));
-    candidates.iter().find(|c| c.is_file()).cloned().ok_or_else(|| {
-        let [plain, _] = &candidates;
-        let what = format!("{} has no companion .{ext} or .{ext}.{gz} beside it", path.display());
-        ReadError::io(plain, io::Error::new(io::ErrorKind::NotFound, what))
-    })
+    if let Some(found) = candidates.iter().find(|c| c.is_file()) {
+        return Ok(found.clone());
+    }
+    // Something is there that is not a file (a directory, a device, a FIFO, a dangling or looping
+    // symlink): say what, rather than that nothing is.
+    for c in &candidates {
+        if let Some(kind) = not_regular(c) {
+            return Err(ReadError::NotRegular { path: c.clone(), kind });
+        }
+        if c.symlink_metadata().is_ok() {
+            // A symlink that does not resolve: the OS error says why (missing target, a loop).
+            return Err(std::fs::metadata(c)
+                .map_or_else(|e| ReadError::io(c, e), |_| ReadError::io(c, io::ErrorKind::NotFound.into())));
+        }
+    }
+    let [plain, _] = &candidates;
+    let what = format!("no companion .{ext} or .{ext}.{gz} beside {}", path.display());
+    Err(ReadError::io(plain, io::Error::new(io::ErrorKind::NotFound, what)))
 }
 
 /// Writes `volume` as a little-endian NIfTI-1 `.nii` (gzipped when `gzip`) with its placement as

@@ -12,14 +12,16 @@
 //! them exists, and gzip data never inflate past the size the header promises.
 
 use std::collections::HashMap;
-use std::io::Write;
+use std::fs::File;
+use std::io::{BufRead, BufReader, Read, Seek, SeekFrom, Write};
 use std::path::Path;
 
 use voxray_core::Volume;
 use voxray_core::volume::{ScalarType, Scalars, ValueScaling};
 
 use crate::common::{
-    Compression, Endian, check_size, decode_scalars, encode_scalars, inflate_exact, read_file, slice_voxels,
+    Compression, Endian, MAX_HEADER_BYTES, check_size, encode_scalars, inflate_scalars, open_regular, read_head,
+    read_scalars, read_up_to,
 };
 use crate::{ReadError, ReadOptions};
 
@@ -27,8 +29,10 @@ const FORMAT: &str = "NRRD";
 
 /// Reads an NRRD file (`.nrrd` or `.nhdr`) into a RAS+ volume.
 pub fn read(path: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> {
-    let bytes = read_file(path, opts)?;
-    let (fields, data_start) = parse_header(path, &bytes)?;
+    // The header is the file's first lines, up to a blank line: it is read from the first
+    // MAX_HEADER_BYTES only, and the data, attached or detached, are read as a stream.
+    let (file, file_len, head) = read_head(path, opts)?;
+    let (fields, data_start) = parse_header(path, &head)?;
     let hdr = |what: String| ReadError::header(path, FORMAT, what);
     let field = |key: &str| fields.get(key).map(String::as_str);
     let required = |key: &str| field(key).ok_or_else(|| hdr(format!("missing required field `{key}`")));
@@ -104,9 +108,8 @@ pub fn read(path: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> {
         return Err(hdr(format!("byte skip: {byte_skip}; expected a non-negative integer (or -1 with raw encoding)")));
     }
 
-    // The data: after the blank line, or in the data file next to the header.
-    let detached;
-    let (data_path, data) = match field("data file") {
+    // The data: after the blank line, or in the data file the header names.
+    let (data_path, data_file, data_len, detached) = match field("data file") {
         Some(name) => {
             if name == "LIST" || name.starts_with("LIST ") || name.contains('%') {
                 return Err(ReadError::Unsupported {
@@ -116,54 +119,30 @@ pub fn read(path: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> {
                 });
             }
             let p = path.parent().unwrap_or(Path::new(".")).join(name);
-            detached = read_file(&p, opts)?;
-            (p, &detached[..])
+            let (f, len) = open_regular(&p, opts).map_err(|e| e.in_data_file_of(path))?;
+            (p, f, len, true)
         }
         None => {
-            let start =
-                data_start.ok_or_else(|| hdr("no blank line ends the header and there is no `data file`".into()))?;
-            (path.to_path_buf(), &bytes[start..])
-        }
-    };
-    let truncated =
-        |found: usize| ReadError::Truncated { path: data_path.clone(), expected: nbytes as u64, found: found as u64 };
-    // `line skip` counts lines of the file as stored (before decompression).
-    let mut data = data;
-    for _ in 0..line_skip {
-        let nl = data.iter().position(|&b| b == b'\n').ok_or_else(|| truncated(0))?;
-        data = &data[nl + 1..];
-    }
-    let skip = usize::try_from(byte_skip.max(0)).map_err(|_| hdr("byte skip: too large".into()))?;
-
-    // Decode the voxels.
-    let scalars = match encoding {
-        Encoding::Raw => {
-            let offset = if byte_skip == -1 {
-                data.len().checked_sub(nbytes).ok_or_else(|| truncated(data.len()))?
-            } else {
-                skip
-            };
-            decode_scalars(&data_path, slice_voxels(&data_path, data, offset, nbytes)?, ty, endian)?
-        }
-        Encoding::Gzip => {
-            // `byte skip` counts bytes of the decompressed stream, so they are inflated too.
-            let total = skip.checked_add(nbytes).filter(|&t| t as u64 <= opts.max_bytes).ok_or_else(|| {
-                ReadError::TooLarge {
-                    path: data_path.clone(),
-                    what: format!("{skip} skipped bytes and the voxels"),
-                    bytes: skip as u128 + nbytes as u128,
-                    cap: opts.max_bytes,
+            data_start.ok_or_else(|| {
+                if head.len() as u64 == file_len {
+                    hdr("no blank line ends the header and there is no `data file`".into())
+                } else {
+                    hdr(format!("no blank line ends the header within its first {MAX_HEADER_BYTES} bytes"))
                 }
             })?;
-            let raw = inflate_exact(&data_path, data, Compression::Gzip, total)?;
-            decode_scalars(&data_path, &raw[skip..], ty, endian)?
-        }
-        Encoding::Ascii => {
-            let text = std::str::from_utf8(data.get(skip..).unwrap_or_default())
-                .map_err(|_| ReadError::Corrupt { path: data_path.clone(), what: "ascii data are not text".into() })?;
-            parse_ascii_scalars(&data_path, text, ty, count)?
+            (path.to_path_buf(), file, file_len, false)
         }
     };
+    let start = if detached { 0 } else { data_start.unwrap_or_default() as u64 };
+    let scalars = read_data(
+        &data_path,
+        data_file,
+        data_len,
+        start,
+        &Layout { encoding, endian, line_skip, byte_skip, ty, count, nbytes },
+        opts,
+    )
+    .map_err(|e| if detached { e.in_data_file_of(path) } else { e })?;
     Volume::new(
         [dims[0] as usize, dims[1] as usize, dims[2] as usize],
         scalars,
@@ -173,6 +152,90 @@ pub fn read(path: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> {
         ValueScaling::IDENTITY,
     )
     .map_err(|source| ReadError::Volume { path: path.to_path_buf(), source })
+}
+
+/// Where and how the voxels lie in the data file.
+struct Layout {
+    encoding: Encoding,
+    endian: Endian,
+    line_skip: usize,
+    byte_skip: i64,
+    ty: ScalarType,
+    count: usize,
+    nbytes: usize,
+}
+
+/// Reads the voxels from `file` (`len` bytes, data starting at `start`) as `layout` says: lines and
+/// bytes skipped, then exactly the voxels, read straight into their buffer (raw and gzip) or
+/// parsed from text (ascii, read whole within the budget).
+fn read_data(
+    path: &Path,
+    file: File,
+    len: u64,
+    start: u64,
+    layout: &Layout,
+    opts: &ReadOptions,
+) -> Result<Scalars, ReadError> {
+    let &Layout { encoding, endian, line_skip, byte_skip, ty, count, nbytes } = layout;
+    let truncated = |found: u64| ReadError::Truncated { path: path.to_path_buf(), expected: nbytes as u64, found };
+    let io = |e: std::io::Error| ReadError::io(path, e);
+    let mut reader = BufReader::new(file);
+    reader.seek(SeekFrom::Start(start)).map_err(io)?;
+    // `line skip` counts lines of the file as stored (before decompression); a line is read past,
+    // never kept.
+    let mut at = start;
+    for _ in 0..line_skip {
+        let n = reader.skip_until(b'\n').map_err(io)? as u64;
+        at += n;
+        if n == 0 || at > len {
+            return Err(truncated(0));
+        }
+    }
+    let remaining = len.saturating_sub(at);
+    let skip = u64::try_from(byte_skip.max(0)).unwrap_or(0);
+    match encoding {
+        Encoding::Raw => {
+            // `byte skip: -1`: the voxels are the file's last bytes.
+            let offset = if byte_skip == -1 {
+                remaining.checked_sub(nbytes as u64).ok_or_else(|| truncated(remaining))?
+            } else {
+                skip
+            };
+            let available = remaining.saturating_sub(offset);
+            if available < nbytes as u64 {
+                return Err(truncated(available));
+            }
+            reader.seek_relative(offset as i64).map_err(io)?;
+            read_scalars(path, reader, count, ty, endian, &io)
+        }
+        Encoding::Gzip => {
+            // `byte skip` counts bytes of the decompressed stream: they are inflated into nothing,
+            // no more of them than the budget.
+            if skip > opts.max_bytes {
+                return Err(ReadError::TooLarge {
+                    path: path.to_path_buf(),
+                    what: format!("skipping {skip} decompressed bytes"),
+                    bytes: skip as u128,
+                    cap: opts.max_bytes,
+                });
+            }
+            inflate_scalars(path, reader.take(remaining), Compression::Gzip, skip, count, ty, endian)
+        }
+        Encoding::Ascii => {
+            if remaining > opts.max_bytes {
+                return Err(ReadError::TooLarge {
+                    path: path.to_path_buf(),
+                    what: "reading the ascii data".into(),
+                    bytes: remaining as u128,
+                    cap: opts.max_bytes,
+                });
+            }
+            let bytes = read_up_to(path, reader, remaining)?;
+            let text = std::str::from_utf8(bytes.get(skip as usize..).unwrap_or_default())
+                .map_err(|_| ReadError::Corrupt { path: path.to_path_buf(), what: "ascii data are not text".into() })?;
+            parse_ascii_scalars(path, text, ty, count)
+        }
+    }
 }
 
 /// How the voxel bytes are stored.
@@ -431,6 +494,14 @@ fn parse_vectors(s: &str) -> Option<Vec<Option<Vec<f64>>>> {
 pub(crate) fn parse_ascii_scalars(path: &Path, text: &str, ty: ScalarType, count: usize) -> Result<Scalars, ReadError> {
     let mut tokens = text.split(|c: char| c.is_ascii_whitespace() || c == ',').filter(|t| !t.is_empty());
     let corrupt = |what: String| ReadError::Corrupt { path: path.to_path_buf(), what };
+    // Every value takes a character at least: text shorter than the count cannot hold them, and
+    // the buffer for them is not made.
+    if text.len() < count {
+        return Err(corrupt(format!(
+            "{} bytes of ascii data cannot hold the {count} values the header promises",
+            text.len()
+        )));
+    }
     macro_rules! parse {
         ($t:ty, $variant:ident) => {{
             let mut out: Vec<$t> = Vec::with_capacity(count);

@@ -5,11 +5,13 @@
 //! fewer is [`ReadError::Truncated`], more is a [`ReadError::Header`] naming the expected size, since
 //! a wrong dims or type guess is the usual reason. Sizes pass [`check_size`] before anything is read.
 
+use std::fs::File;
+use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 use voxray_core::volume::{IDENTITY_ROWS, ScalarType, Scalars, ValueScaling, Volume};
 
-use crate::common::{check_size, decode_scalars, read_file, slice_voxels};
+use crate::common::{check_size, decode_vec, open_regular, read_scalars};
 use crate::{Endian, ReadError, ReadOptions};
 
 const FORMAT: &str = "raw";
@@ -34,9 +36,10 @@ pub struct RawSpec {
 /// Reads one raw file holding `spec.header_bytes` followed by exactly the whole volume.
 pub fn read_raw(path: &Path, spec: &RawSpec, opts: &ReadOptions) -> Result<Volume, ReadError> {
     let len = check_spec(path, spec, opts)?;
-    let file = read_file(path, opts)?;
-    let voxels = payload(path, &file, spec.header_bytes, len)?;
-    make_volume(path, spec, decode_scalars(path, voxels, spec.scalar_type, spec.endian)?)
+    let mut file = open_payload(path, spec.header_bytes, len, opts)?;
+    let count = len / spec.scalar_type.size();
+    let io = |e| ReadError::io(path, e);
+    make_volume(path, spec, read_scalars(path, &mut file, count, spec.scalar_type, spec.endian, &io)?)
 }
 
 /// Reads slices `first..=last` of a numbered series, one `dims[0] × dims[1]` slice a file.
@@ -66,14 +69,25 @@ pub fn read_slice_series(
     let len = check_spec(at, spec, opts)?;
     let slice_len = len / spec.dims[2];
 
-    // 2. Each file in turn: its header skipped, exactly one slice of voxels kept.
+    // 2. Each file in turn: its size checked, its header skipped, exactly one slice of voxels kept.
     let mut bytes = Vec::new();
+    bytes.try_reserve_exact(len).map_err(|_| ReadError::TooLarge {
+        path: at.to_path_buf(),
+        what: "the slices' voxels (the allocation failed)".into(),
+        bytes: len as u128,
+        cap: opts.max_bytes,
+    })?;
     for n in first..=last {
         let path = pat.path(n);
-        let file = read_file(&path, opts)?;
-        bytes.extend_from_slice(payload(&path, &file, spec.header_bytes, slice_len)?);
+        let file = open_payload(&path, spec.header_bytes, slice_len, opts)?;
+        let before = bytes.len();
+        file.take(slice_len as u64).read_to_end(&mut bytes).map_err(|e| ReadError::io(&path, e))?;
+        if bytes.len() - before < slice_len {
+            let found = (bytes.len() - before) as u64;
+            return Err(ReadError::Truncated { path, expected: slice_len as u64, found });
+        }
     }
-    make_volume(at, spec, decode_scalars(at, &bytes, spec.scalar_type, spec.endian)?)
+    make_volume(at, spec, decode_vec(at, bytes, spec.scalar_type, spec.endian)?)
 }
 
 /// Checks the spec's dims against the cap and returns the voxel byte count.
@@ -86,18 +100,25 @@ fn check_spec(path: &Path, spec: &RawSpec, opts: &ReadOptions) -> Result<usize, 
     Ok(check_size(path, spec.dims.map(|d| d as u64), spec.scalar_type, opts)?.1)
 }
 
-/// The `len` voxel bytes after `header` bytes of a file that must hold exactly that much.
-fn payload<'a>(path: &Path, file: &'a [u8], header: u64, len: usize) -> Result<&'a [u8], ReadError> {
+/// Opens a regular file that must hold exactly `header` bytes and then `len` voxel bytes, and
+/// returns it positioned at the voxels. Its size is checked before anything is read.
+fn open_payload(path: &Path, header: u64, len: usize, opts: &ReadOptions) -> Result<BufReader<File>, ReadError> {
+    let (file, size) = open_regular(path, opts)?;
     let expected = u128::from(header) + len as u128;
-    if file.len() as u128 > expected {
+    if size as u128 > expected {
         let what = format!(
-            "the file is {} bytes but {header} header bytes + {len} voxel bytes make {expected}; \
-             check the dims, the scalar type and the header size",
-            file.len()
+            "the file is {size} bytes but {header} header bytes + {len} voxel bytes make {expected}; \
+             check the dims, the scalar type and the header size"
         );
         return Err(ReadError::header(path, FORMAT, what));
     }
-    slice_voxels(path, file, usize::try_from(header).unwrap_or(usize::MAX), len)
+    if (size as u128) < expected {
+        let found = size.saturating_sub(header);
+        return Err(ReadError::Truncated { path: path.to_path_buf(), expected: len as u64, found });
+    }
+    let mut reader = BufReader::new(file);
+    reader.seek(SeekFrom::Start(header)).map_err(|e| ReadError::io(path, e))?;
+    Ok(reader)
 }
 
 /// The volume of `spec` holding `scalars`.

@@ -20,7 +20,7 @@ use voxray_core::Volume;
 use voxray_core::volume::{ScalarType, ValueScaling};
 
 use crate::common::{
-    Compression, Endian, check_size, decode_scalars, encode_scalars, inflate_exact, read_file, slice_voxels,
+    Compression, Endian, check_size, decode_scalars, decode_vec, encode_scalars, inflate_exact, read_file, slice_voxels,
 };
 use crate::nrrd::parse_ascii_scalars;
 use crate::{ReadError, ReadOptions};
@@ -231,7 +231,7 @@ pub fn read(path: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> {
             }
         };
         let raw = payload(path, stream, word, endian, zlib, nbytes)?;
-        decode_scalars(path, &raw, ty, endian)?
+        decode_vec(path, raw, ty, endian)?
     };
     let dims = [dims[0] as usize, dims[1] as usize, dims[2] as usize];
     let spacing = [spacing[0].abs(), spacing[1].abs(), spacing[2].abs()];

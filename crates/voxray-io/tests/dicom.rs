@@ -256,7 +256,7 @@ fn unsupported_and_bad_files() {
 
     // The memory cap.
     let two = series(&[Slice::at(0.0, 0), Slice::at(1.0, 0)]);
-    let e = read_series(two.path(), &ReadOptions { max_bytes: 40 });
+    let e = read_series(two.path(), &ReadOptions::with_budget(40));
     assert!(matches!(e, Err(ReadError::TooLarge { .. })), "{e:?}");
 
     // A file cut at any length is an error, never a panic.

@@ -248,14 +248,15 @@ fn bad_dims() {
 
 #[test]
 fn memory_cap_is_honoured() {
-    // 1024 voxels in a file of about 150 bytes: the cap on the voxels is what bites.
+    // 1024 voxels in a file of about 150 bytes: the budget for the pipeline's 16 bytes a u8 voxel
+    // is what bites.
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("cap.mha");
     let h = header("32 32 1", "MET_UCHAR", "CompressedData = True\n");
     std::fs::write(&p, [h.as_bytes(), &zlib(&[7; 1024])].concat()).unwrap();
-    assert!(metaimage::read(&p, &ReadOptions { max_bytes: 1024 }).is_ok());
-    let r = metaimage::read(&p, &ReadOptions { max_bytes: 1023 });
-    assert!(matches!(r, Err(ReadError::TooLarge { bytes: 1024, cap: 1023, .. })), "{r:?}");
+    assert!(metaimage::read(&p, &ReadOptions::with_budget(16 * 1024)).is_ok());
+    let r = metaimage::read(&p, &ReadOptions::with_budget(16 * 1024 - 1));
+    assert!(matches!(r, Err(ReadError::TooLarge { bytes: 16384, cap: 16383, .. })), "{r:?}");
 }
 
 #[test]
@@ -285,7 +286,11 @@ fn missing_data_file_names_it() {
     let text = "NDims = 3\nDimSize = 1 1 1\nElementType = MET_UCHAR\nElementDataFile = gone.raw\n";
     std::fs::write(dir.path().join("g.mhd"), text).unwrap();
     let r = read(&dir.path().join("g.mhd"));
-    assert!(matches!(&r, Err(ReadError::Io { path, .. }) if path.ends_with("gone.raw")), "{r:?}");
+    let is_missing = |e: &ReadError| matches!(e, ReadError::Io { path, .. } if path.ends_with("gone.raw"));
+    assert!(
+        matches!(&r, Err(ReadError::DataFile { header, source }) if header.ends_with("g.mhd") && is_missing(source)),
+        "{r:?}"
+    );
 }
 
 #[test]

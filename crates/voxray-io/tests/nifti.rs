@@ -443,10 +443,16 @@ fn absurd_dims_fail_before_allocating() {
 fn memory_cap_is_honoured() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("cap.nii.gz");
-    nifti::write_nii(&p, &oblique(), true).unwrap();
-    assert!(nifti::read(&p, &ReadOptions { max_bytes: 48 }).is_ok());
-    let r = nifti::read(&p, &ReadOptions { max_bytes: 47 });
-    assert!(matches!(r, Err(ReadError::TooLarge { bytes: 48, cap: 47, .. })), "{r:?}");
+    let v = oblique();
+    nifti::write_nii(&p, &v, true).unwrap();
+    // The budget counts the pipeline's bytes: the voxels as loaded and 15 more a voxel.
+    let need = voxray_core::volume::pipeline_bytes(v.len() as u128, v.scalar_type()) as u64;
+    assert!(nifti::read(&p, &ReadOptions::with_budget(need)).is_ok());
+    let r = nifti::read(&p, &ReadOptions::with_budget(need - 1));
+    assert!(
+        matches!(r, Err(ReadError::TooLarge { bytes, cap, .. }) if bytes == need as u128 && cap == need - 1),
+        "{r:?}"
+    );
 }
 
 #[test]

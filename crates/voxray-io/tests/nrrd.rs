@@ -258,7 +258,7 @@ fn bad_input_gets_the_right_error() {
         let e = read_bytes("bad.nrrd", &nrrd(&format!("type: uchar\nsizes: {sizes}\n{base}"), &[0; 64]), &opts());
         assert!(matches!(e, Err(ReadError::Header { .. })), "{sizes}: {e:?}");
     }
-    let small = ReadOptions { max_bytes: 100 };
+    let small = ReadOptions::with_budget(100);
     let e = read_bytes("cap.nrrd", &nrrd(&format!("type: ushort\nsizes: 8 8 1\n{base}"), &[0; 128]), &small);
     assert!(matches!(e, Err(ReadError::TooLarge { .. })), "{e:?}");
     let bomb = gzip(&vec![0u8; 100_000]);
@@ -306,7 +306,11 @@ fn bad_input_gets_the_right_error() {
         b"NRRD0004\ntype: uchar\nsizes: 1 1 1\ndimension: 3\ndata file: nowhere.raw\n",
         &opts(),
     );
-    assert!(matches!(e, Err(ReadError::Io { .. })), "{e:?}");
+    // The error names the header and the data file it names.
+    let e = e.unwrap_err();
+    assert!(matches!(&e, ReadError::DataFile { source, .. } if matches!(**source, ReadError::Io { .. })), "{e:?}");
+    let message = e.to_string();
+    assert!(message.contains("miss.nhdr") && message.contains("nowhere.raw"), "{message}");
 
     // NaN and infinity in float data.
     for bad in [f32::NAN, f32::INFINITY] {

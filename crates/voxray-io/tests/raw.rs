@@ -98,8 +98,8 @@ fn bad_dims_and_cap() {
     }
     let r = read_raw(&p, &spec([1 << 31, 1 << 31, 1 << 31], ScalarType::F64, Endian::Little, 0), &opts());
     assert!(matches!(r, Err(ReadError::TooLarge { .. })), "{r:?}");
-    let r = read_raw(&p, &spec([2, 2, 2], ScalarType::U8, Endian::Little, 0), &ReadOptions { max_bytes: 7 });
-    assert!(matches!(r, Err(ReadError::TooLarge { bytes: 8, cap: 7, .. })), "{r:?}");
+    let r = read_raw(&p, &spec([2, 2, 2], ScalarType::U8, Endian::Little, 0), &ReadOptions::with_budget(127));
+    assert!(matches!(r, Err(ReadError::TooLarge { bytes: 128, cap: 127, .. })), "{r:?}");
 }
 
 #[test]

@@ -214,7 +214,7 @@ fn bad_input_gets_the_right_error() {
             assert!(matches!(e, Err(ReadError::Header { .. })), "{extent}: {e:?}");
         }
     }
-    let e = r("cap.vti", &vti("", "type=\"Float64\" format=\"ascii\"", "1 2 3 4"), &ReadOptions { max_bytes: 31 });
+    let e = r("cap.vti", &vti("", "type=\"Float64\" format=\"ascii\"", "1 2 3 4"), &ReadOptions::with_budget(31));
     assert!(matches!(e, Err(ReadError::TooLarge { .. })), "{e:?}");
 
     // A header promising more bytes than the array needs; data shorter than promised.

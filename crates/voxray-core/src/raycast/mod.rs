@@ -139,6 +139,130 @@ impl RenderSettings {
     }
 }
 
+/// Sample distances (and reference distances) a render takes, in voxels: below the lower end the
+/// samples say nothing the trilinear field does not say at a hundredth of a voxel, above the upper
+/// end a sample falls more than a brick of 64 voxels from the next.
+pub const STEP_RANGE: (f64, f64) = (0.01, 64.0);
+
+/// The most samples one ray may take through the volume's box: a million, 600 times what a ray
+/// through a 512³ volume takes at the default step.
+pub const MAX_SAMPLES_PER_RAY: f64 = (1u64 << 20) as f64;
+
+/// The most samples a frame may take, every ray counted at its longest: 2³⁸, 8192² rays of 4 000
+/// samples each. Beyond it a frame runs for hours on an ordinary CPU.
+pub const MAX_SAMPLES_PER_FRAME: f64 = (1u64 << 38) as f64;
+
+/// Vertical fields of view a perspective camera may have, degrees.
+pub const FOV_RANGE: (f64, f64) = (0.01, 170.0);
+
+/// Uniform scales of the volume in the scene.
+pub const SCALE_RANGE: (f64, f64) = (1e-3, 1e3);
+
+/// Why a render would not be done: settings out of range, or more work than a frame may take.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum RenderError {
+    /// A setting outside its range.
+    #[error("{what} is {value}; it must be between {lo} and {hi}")]
+    OutOfRange {
+        /// The setting.
+        what: &'static str,
+        /// Its value.
+        value: f64,
+        /// The smallest value allowed.
+        lo: f64,
+        /// The largest value allowed.
+        hi: f64,
+    },
+    /// A ray through the volume's box would take more samples than [`MAX_SAMPLES_PER_RAY`].
+    #[error(
+        "a ray through the volume would take up to {samples:.0} samples (the box is {voxels:.0} of its shortest \
+         voxel edges across, at a step of {step} voxels), more than {MAX_SAMPLES_PER_RAY:.0}; take a larger \
+         step or resample the volume (very anisotropic spacing makes the shortest edge tiny)"
+    )]
+    RayTooLong {
+        /// Samples the longest ray takes.
+        samples: f64,
+        /// The box's diameter in voxel lengths.
+        voxels: f64,
+        /// The step in voxels.
+        step: f64,
+    },
+    /// The frame's rays would take more samples than [`MAX_SAMPLES_PER_FRAME`].
+    #[error(
+        "the frame would take up to {samples:.3e} samples ({width}×{height} rays of up to {per_ray:.0}), more than \
+         {MAX_SAMPLES_PER_FRAME:.3e}; render a smaller image or take a larger step"
+    )]
+    FrameTooLarge {
+        /// Samples of the whole frame, at most.
+        samples: f64,
+        /// Image width.
+        width: usize,
+        /// Image height.
+        height: usize,
+        /// Samples of the longest ray.
+        per_ray: f64,
+    },
+}
+
+/// `value` if it lies in `range`, else the [`RenderError::OutOfRange`] naming `what`.
+fn in_range(what: &'static str, value: f64, (lo, hi): (f64, f64)) -> Result<(), RenderError> {
+    if (lo..=hi).contains(&value) { Ok(()) } else { Err(RenderError::OutOfRange { what, value, lo, hi }) }
+}
+
+impl RenderSettings {
+    /// Checks the settings' ranges: the step and reference step within [`STEP_RANGE`], the
+    /// early-termination opacity within [0, 1] (1 turns it off), the background's channels within
+    /// [0, 1], and the shortest segment at least 2 samples.
+    pub fn validate(&self) -> Result<(), RenderError> {
+        in_range("the step (voxels)", self.step, STEP_RANGE)?;
+        in_range("the reference step (voxels)", self.reference_step, STEP_RANGE)?;
+        in_range("the early-termination opacity", self.early_termination, (0.0, 1.0))?;
+        for c in self.background {
+            in_range("a background channel", c, (0.0, 1.0))?;
+        }
+        in_range("the shortest segment (samples)", f64::from(self.shortest_segment), (2.0, 4096.0))?;
+        if let Some(run) = self.dense_run {
+            in_range("the dense run (samples)", f64::from(run), (1.0, 4096.0))?;
+        }
+        Ok(())
+    }
+}
+
+/// Checks a camera's projection: a perspective field of view within [`FOV_RANGE`], an orthographic
+/// height positive and finite, finite eye, target and up, an eye apart from its target, and near
+/// and far planes with `0 ≤ near < far`.
+pub fn validate_camera(camera: &Camera) -> Result<(), RenderError> {
+    match camera.projection {
+        crate::camera::Projection::Perspective { fov_y_deg } => {
+            in_range("the field of view (degrees)", fov_y_deg, FOV_RANGE)?
+        }
+        crate::camera::Projection::Orthographic { height } => {
+            in_range("the orthographic view height", height, (f64::MIN_POSITIVE, f64::MAX))?
+        }
+    }
+    for (what, v) in [("the eye", camera.eye), ("the target", camera.target), ("the up vector", camera.up)] {
+        for c in v.to_array() {
+            in_range(what, c, (-f64::MAX, f64::MAX))?;
+        }
+    }
+    in_range("the distance from eye to target", camera.eye.distance(camera.target), (1e-9, f64::INFINITY))?;
+    in_range("the near plane", camera.near, (0.0, f64::MAX))?;
+    in_range("the far plane", camera.far, (camera.near.max(0.0) + f64::MIN_POSITIVE, f64::INFINITY))?;
+    Ok(())
+}
+
+/// Checks a placement: its scale within [`SCALE_RANGE`], finite angles and translation.
+pub fn validate_placement(placement: &Placement) -> Result<(), RenderError> {
+    in_range("the scale", placement.scale, SCALE_RANGE)?;
+    for a in placement.rotate_deg {
+        in_range("a rotation angle (degrees)", a, (-1e6, 1e6))?;
+    }
+    for t in placement.translate {
+        in_range("a translation", t, (-f64::MAX, f64::MAX))?;
+    }
+    Ok(())
+}
+
 impl Default for RenderSettings {
     fn default() -> Self {
         RenderSettings {
@@ -311,6 +435,25 @@ impl<'a> Scene<'a> {
     /// Scene distance between samples.
     pub fn step_length(&self) -> f64 {
         self.settings.step * self.voxel_length
+    }
+
+    /// Checks that a `width × height` frame of this scene is bounded work: the settings in their
+    /// ranges, no ray through the volume's bounding sphere taking more than [`MAX_SAMPLES_PER_RAY`]
+    /// samples, and all of them together no more than [`MAX_SAMPLES_PER_FRAME`]. Returns the
+    /// samples of the longest ray.
+    pub fn check_work(&self, width: usize, height: usize) -> Result<f64, RenderError> {
+        self.settings.validate()?;
+        let per_ray = (2.0 * self.radius_in_scene / self.step_length()).ceil() + 1.0;
+        // NaN (a degenerate scene) counts as too long.
+        if per_ray.is_nan() || per_ray > MAX_SAMPLES_PER_RAY {
+            let voxels = 2.0 * self.radius_in_scene / self.voxel_length;
+            return Err(RenderError::RayTooLong { samples: per_ray, voxels, step: self.settings.step });
+        }
+        let samples = per_ray * width as f64 * height as f64;
+        if samples > MAX_SAMPLES_PER_FRAME {
+            return Err(RenderError::FrameTooLarge { samples, width, height, per_ray });
+        }
+        Ok(per_ray)
     }
 }
 
