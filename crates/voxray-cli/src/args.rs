@@ -127,8 +127,8 @@ pub fn parse_zoom(s: &str) -> Result<f64, String> {
 
 /// Parses the diffusion step λ: above 0, at most 1/6 (larger steps are unstable).
 pub fn parse_lambda(s: &str) -> Result<f64, String> {
-    let v = parse_positive(s)?;
-    if v > voxray_core::filter::MAX_LAMBDA {
+    let v: f64 = s.trim().parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if !(v > 0.0 && v <= voxray_core::filter::MAX_LAMBDA) {
         return Err(format!(
             "{v} is out of range; it must be above 0 and at most 1/6 ≈ 0.1667 (larger steps are unstable)"
         ));

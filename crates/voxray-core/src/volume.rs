@@ -81,6 +81,20 @@ pub enum ScalarType {
 }
 
 impl ScalarType {
+    /// Every scalar type, narrowest first.
+    pub const ALL: [ScalarType; 10] = [
+        ScalarType::U8,
+        ScalarType::I8,
+        ScalarType::U16,
+        ScalarType::I16,
+        ScalarType::U32,
+        ScalarType::I32,
+        ScalarType::U64,
+        ScalarType::I64,
+        ScalarType::F32,
+        ScalarType::F64,
+    ];
+
     /// Bytes per voxel.
     pub fn size(self) -> usize {
         match self {

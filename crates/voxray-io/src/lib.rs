@@ -17,6 +17,8 @@ pub mod cache;
 pub mod common;
 pub mod dicom;
 mod error;
+#[doc(hidden)]
+pub mod harness;
 pub mod image_out;
 pub mod metaimage;
 pub mod nifti;
@@ -60,23 +62,26 @@ impl Format {
         }
     }
 
-    /// Guesses the format from a path: a directory is a DICOM series, otherwise the extension
+    /// Guesses the format from a path: a directory is a DICOM series (unless its name ends like a
+    /// volume file's, which its reader then refuses as a directory), otherwise the extension
     /// decides (`.nii.gz` and friends included).
     pub fn from_path(path: &Path) -> Option<Format> {
+        let by_name = path.file_name().and_then(|name| {
+            let name = name.to_string_lossy().to_ascii_lowercase();
+            let name = name.strip_suffix(".gz").unwrap_or(&name);
+            match name.rsplit_once('.').map(|(_, e)| e)? {
+                "nii" | "hdr" | "img" => Some(Format::Nifti),
+                "nrrd" | "nhdr" => Some(Format::Nrrd),
+                "mha" | "mhd" => Some(Format::MetaImage),
+                "vti" => Some(Format::Vti),
+                "dcm" => Some(Format::Dicom),
+                _ => None,
+            }
+        });
         if path.is_dir() {
-            return Some(Format::Dicom);
+            return Some(by_name.unwrap_or(Format::Dicom));
         }
-        let name = path.file_name()?.to_string_lossy().to_ascii_lowercase();
-        let name = name.strip_suffix(".gz").unwrap_or(&name);
-        let ext = name.rsplit_once('.').map(|(_, e)| e)?;
-        match ext {
-            "nii" | "hdr" | "img" => Some(Format::Nifti),
-            "nrrd" | "nhdr" => Some(Format::Nrrd),
-            "mha" | "mhd" => Some(Format::MetaImage),
-            "vti" => Some(Format::Vti),
-            "dcm" => Some(Format::Dicom),
-            _ => None,
-        }
+        by_name
     }
 }
 

@@ -404,12 +404,12 @@ fn companion(path: &Path, ext: &str) -> Result<PathBuf, ReadError> {
     // symlink): say what, rather than that nothing is.
     for c in &candidates {
         if let Some(kind) = not_regular(c) {
-            return Err(ReadError::NotRegular { path: c.clone(), kind });
+            return Err(ReadError::NotRegular { path: c.clone(), kind }.in_data_file_of(path));
         }
         if c.symlink_metadata().is_ok() {
             // A symlink that does not resolve: the OS error says why (missing target, a loop).
-            return Err(std::fs::metadata(c)
-                .map_or_else(|e| ReadError::io(c, e), |_| ReadError::io(c, io::ErrorKind::NotFound.into())));
+            let e = std::fs::metadata(c).err().unwrap_or_else(|| io::ErrorKind::NotFound.into());
+            return Err(ReadError::io(c, e).in_data_file_of(path));
         }
     }
     let [plain, _] = &candidates;

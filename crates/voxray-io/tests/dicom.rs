@@ -268,3 +268,77 @@ fn unsupported_and_bad_files() {
         assert!(read_series(cut.path(), &opts()).is_err(), "cut at {len} of {}", full.len());
     }
 }
+
+#[test]
+fn a_truncated_last_or_middle_slice_fails_naming_it() {
+    // Cut to 100 bytes the last slice lost its magic and was skipped (a series one slice short,
+    // exit 0); a cut middle slice was skipped and the gap blamed. A series is whole or an error.
+    for victim in ["s2.dcm", "s1.dcm"] {
+        let dir = series(&[Slice::at(0.0, 0), Slice::at(1.0, 0), Slice::at(2.0, 0)]);
+        let p = dir.path().join(victim);
+        let bytes = std::fs::read(&p).unwrap();
+        for len in [100, 131, bytes.len() / 2, bytes.len() - 1] {
+            std::fs::write(&p, &bytes[..len]).unwrap();
+            let e = read_series(dir.path(), &opts()).unwrap_err();
+            let message = e.to_string();
+            assert!(message.contains(victim), "{victim} cut to {len}: {message}");
+            assert!(!message.contains("gap"), "{victim} cut to {len}: {message}");
+        }
+    }
+}
+
+#[test]
+fn stray_files_are_told_by_their_first_bytes() {
+    // A 3 GiB stray file (sparse) beside the slices, under a 1 GiB budget: it was read whole to
+    // look for the magic (and refused for its size); now 132 bytes tell it is not a slice.
+    let dir = series(&[Slice::at(0.0, 0), Slice::at(1.0, 0)]);
+    let stray = std::fs::File::create(dir.path().join("scanner-dump.bin")).unwrap();
+    stray.set_len(3 << 30).unwrap();
+    let v = read_series(dir.path(), &ReadOptions::with_budget(1 << 30)).unwrap();
+    assert_eq!(v.dims(), [4, 3, 2]);
+}
+
+#[test]
+fn deep_nesting_is_refused_by_a_walk_that_does_not_recurse() {
+    // A valid slice with 50 000 nested sequences before its pixels, read on a thread with a
+    // 256 KiB stack: the parser's recursion would overflow it; the walk refuses the file first.
+    let dir = series(&[Slice::at(0.0, 0)]);
+    let p = dir.path().join("s0.dcm");
+    let bytes = std::fs::read(&p).unwrap();
+    // The data set starts after the meta group: its first element is SOP Class UID (0008,0016).
+    let at = bytes.windows(4).rposition(|w| w == [0x08, 0x00, 0x16, 0x00]).unwrap();
+    let mut nested = Vec::new();
+    for _ in 0..50_000 {
+        nested.extend_from_slice(&[0x08, 0x00, 0x15, 0x11, b'S', b'Q', 0, 0, 0xFF, 0xFF, 0xFF, 0xFF]);
+        nested.extend_from_slice(&[0xFE, 0xFF, 0x00, 0xE0, 0xFF, 0xFF, 0xFF, 0xFF]);
+    }
+    std::fs::write(&p, [&bytes[..at], &nested, &bytes[at..]].concat()).unwrap();
+    let path = dir.path().to_path_buf();
+    let e = std::thread::Builder::new()
+        .stack_size(256 << 10)
+        .spawn(move || read_series(&path, &opts()).unwrap_err().to_string())
+        .unwrap()
+        .join()
+        .unwrap();
+    assert!(e.contains("nest") && e.contains("s0.dcm"), "{e}");
+    // The walk accepts every file the other tests write: here, the unmodified slice.
+    std::fs::write(&p, &bytes).unwrap();
+    assert!(read_series(dir.path(), &opts()).is_ok());
+}
+
+#[test]
+fn a_lying_element_length_is_refused_before_the_parser_allocates_it() {
+    // PixelSpacing claiming 3.9 GB in a file of a few hundred bytes.
+    let dir = series(&[Slice::at(0.0, 0)]);
+    let p = dir.path().join("s0.dcm");
+    let mut bytes = std::fs::read(&p).unwrap();
+    let at = bytes.windows(4).rposition(|w| w == [0x28, 0x00, 0x30, 0x00]).unwrap();
+    // Explicit VR little endian: tag, "DS", a 2-byte length; make it an "UN" with a 4-byte one.
+    let rest = bytes.split_off(at);
+    bytes.extend_from_slice(&[0x28, 0x00, 0x30, 0x00, b'U', b'N', 0, 0]);
+    bytes.extend_from_slice(&0xF000_0000u32.to_le_bytes());
+    bytes.extend_from_slice(&rest[8..]);
+    std::fs::write(&p, &bytes).unwrap();
+    let e = read_series(dir.path(), &opts()).unwrap_err().to_string();
+    assert!(e.contains("declares") && e.contains("s0.dcm"), "{e}");
+}
