@@ -106,11 +106,14 @@ fn main() -> std::io::Result<()> {
         std::fs::write(dir("transfer_json")?.join(format!("tf{i}.json")), t)?;
     }
     harness::cache_seed(&dir("cache_file")?.join("phantom.edc"))?;
-    // Every seed must be accepted by its own target, or it seeds nothing.
+    // Every seed must be accepted by its own target, or it seeds nothing. (The corpus folders
+    // also hold what the fuzzer kept: only the files written here are checked, by their names.)
     for (target, accepts) in harness::TARGETS {
         for entry in std::fs::read_dir(out.join(target))? {
             let p = entry?.path();
-            if !accepts(&std::fs::read(&p)?) {
+            let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            let written = name.contains('.') && !name.starts_with('.');
+            if written && !accepts(&std::fs::read(&p)?) {
                 eprintln!("make-seeds: warning: {} is not accepted by the {target} target", p.display());
             }
         }

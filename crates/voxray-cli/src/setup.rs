@@ -345,7 +345,7 @@ impl Job {
     pub fn views_of(&self, volume: &Volume, opacity: &voxray_core::transfer::OpacityVolume) -> Result<Vec<ViewJob>> {
         let probe = self.scene(volume, opacity, None, &[]);
         let (w, h) = self.size;
-        probe.check_work(w, h).context("the render is not bounded work")?;
+        probe.check_work(w, h).context("this render cannot be done as asked")?;
         let views = self.views(probe.center(), probe.radius());
         for v in &views {
             raycast::validate_camera(&v.camera).with_context(|| format!("the camera of view {}", v.label))?;

@@ -443,6 +443,16 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 /// Bounding it keeps the DICOM parser's recursion off the end of the stack.
 pub const MAX_SEQUENCE_DEPTH: usize = 24;
 
+/// The VRs whose explicit-VR header holds a 2-byte length (PS3.5 7.1.2).
+const SHORT_LENGTH_VRS: [&[u8; 2]; 21] = [
+    b"AE", b"AS", b"AT", b"CS", b"DA", b"DS", b"DT", b"FL", b"FD", b"IS", b"LO", b"LT", b"PN", b"SH", b"SL", b"SS",
+    b"ST", b"TM", b"UI", b"UL", b"US",
+];
+
+/// The VRs whose explicit-VR header holds 2 reserved bytes and a 4-byte length.
+const LONG_LENGTH_VRS: [&[u8; 2]; 13] =
+    [b"OB", b"OD", b"OF", b"OL", b"OV", b"OW", b"SQ", b"SV", b"UC", b"UN", b"UR", b"UT", b"UV"];
+
 /// How a part of a data set is encoded.
 #[derive(Clone, Copy, PartialEq, Eq)]
 struct Encoding {
@@ -550,11 +560,10 @@ fn scan_structure(data: &[u8], start: usize, encoding: Encoding, group_only: Opt
         }
         // An element: VR and length as the encoding says.
         let (vr, len, header) = if enc.explicit {
+            // An unknown VR is UN to the parser, and so to this walk.
             let vr = [data[pos + 4], data[pos + 5]];
-            let long = matches!(
-                &vr,
-                b"OB" | b"OD" | b"OF" | b"OL" | b"OV" | b"OW" | b"SQ" | b"SV" | b"UC" | b"UN" | b"UR" | b"UT" | b"UV"
-            );
+            let vr = if SHORT_LENGTH_VRS.contains(&&vr) || LONG_LENGTH_VRS.contains(&&vr) { vr } else { *b"UN" };
+            let long = !SHORT_LENGTH_VRS.contains(&&vr);
             if long {
                 if pos + 12 > limit {
                     return Err(format!("element {tag} at byte {pos}: its header runs past the end of the data"));

@@ -5,28 +5,65 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use std::os::unix::process::CommandExt;
 use std::path::Path;
 
 use voxray_io::harness;
 
 use harness::TARGETS;
 
+/// The address space a saved finding runs in: the harness's budget is 64 MiB, so a reader that
+/// allocates a declared length it was never given runs out of this long before the machine does.
+const LIMIT: u64 = 1 << 30;
+
 #[test]
 fn every_saved_fuzz_finding_runs_cleanly() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz-regressions");
     let mut ran = 0;
-    for (name, target) in TARGETS {
+    for (name, _) in TARGETS {
         let Ok(entries) = std::fs::read_dir(root.join(name)) else { continue };
         for entry in entries {
             let p = entry.unwrap().path();
-            let data = std::fs::read(&p).unwrap();
-            // A panic fails the test with the file's name in the message.
-            let result = std::panic::catch_unwind(|| target(&data));
-            assert!(result.is_ok(), "{name}: {} panics", p.display());
+            // Each in a child of this test binary (running `one_saved_finding` alone), under an
+            // address-space limit: a panic, an abort or an allocation past the limit fails it.
+            let mut cmd = std::process::Command::new(std::env::current_exe().unwrap());
+            cmd.args(["--exact", "one_saved_finding", "--test-threads=1", "--quiet"])
+                .env("VOXRAY_FUZZ_TARGET", name)
+                .env("VOXRAY_FUZZ_INPUT", &p);
+            // SAFETY: setrlimit is async-signal-safe; the closure allocates nothing.
+            unsafe {
+                cmd.pre_exec(|| {
+                    let r = libc::rlimit { rlim_cur: LIMIT, rlim_max: LIMIT };
+                    if libc::setrlimit(libc::RLIMIT_AS, &r) != 0 {
+                        return Err(std::io::Error::last_os_error());
+                    }
+                    Ok(())
+                });
+            }
+            let out = cmd.output().unwrap();
+            assert!(
+                out.status.success(),
+                "{name}: {} fails ({}): {}{}",
+                p.display(),
+                out.status,
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            );
             ran += 1;
         }
     }
     eprintln!("{ran} saved fuzz findings ran cleanly");
+}
+
+/// Runs the one finding `every_saved_fuzz_finding_runs_cleanly` names in its environment; does
+/// nothing in an ordinary test run.
+#[test]
+fn one_saved_finding() {
+    let (Ok(name), Ok(path)) = (std::env::var("VOXRAY_FUZZ_TARGET"), std::env::var("VOXRAY_FUZZ_INPUT")) else {
+        return;
+    };
+    let target = TARGETS.iter().find(|(n, _)| *n == name).map(|(_, t)| *t).unwrap();
+    target(&std::fs::read(path).unwrap());
 }
 
 #[test]

@@ -162,7 +162,7 @@ pub const SCALE_RANGE: (f64, f64) = (1e-3, 1e3);
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
 pub enum RenderError {
     /// A setting outside its range.
-    #[error("{what} is {value}; it must be between {lo} and {hi}")]
+    #[error("{what} is {}; it must be between {} and {}", number(*.value), number(*.lo), number(*.hi))]
     OutOfRange {
         /// The setting.
         what: &'static str,
@@ -173,6 +173,9 @@ pub enum RenderError {
         /// The largest value allowed.
         hi: f64,
     },
+    /// The volume's box has no extent: a single voxel, nothing for a ray to cross.
+    #[error("the volume is a single voxel ({0}×{1}×{2}); a render needs at least two voxels along some axis")]
+    Degenerate(usize, usize, usize),
     /// A ray through the volume's box would take more samples than [`MAX_SAMPLES_PER_RAY`].
     #[error(
         "a ray through the volume would take up to {samples:.0} samples (the box is {voxels:.0} of its shortest \
@@ -202,6 +205,14 @@ pub enum RenderError {
         /// Samples of the longest ray.
         per_ray: f64,
     },
+}
+
+/// A number as a message shows it: plainly where that is short, in exponent form where not.
+fn number(x: f64) -> String {
+    if x.is_infinite() {
+        return if x > 0.0 { "infinity".into() } else { "−infinity".into() };
+    }
+    if x == 0.0 || (1e-4..1e9).contains(&x.abs()) { format!("{x}") } else { format!("{x:e}") }
 }
 
 /// `value` if it lies in `range`, else the [`RenderError::OutOfRange`] naming `what`.
@@ -443,6 +454,10 @@ impl<'a> Scene<'a> {
     /// samples of the longest ray.
     pub fn check_work(&self, width: usize, height: usize) -> Result<f64, RenderError> {
         self.settings.validate()?;
+        if self.radius_in_scene <= 0.0 {
+            let [x, y, z] = self.opacity.dims();
+            return Err(RenderError::Degenerate(x, y, z));
+        }
         let per_ray = (2.0 * self.radius_in_scene / self.step_length()).ceil() + 1.0;
         // NaN (a degenerate scene) counts as too long.
         if per_ray.is_nan() || per_ray > MAX_SAMPLES_PER_RAY {
