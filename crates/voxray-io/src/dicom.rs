@@ -552,11 +552,14 @@ fn scan_structure(data: &[u8], start: usize, encoding: Encoding, group_only: Opt
                 (0xE00D, Some(Open::Item { end: None, .. })) | (0xE0DD, Some(Open::Sequence { end: None, .. })) => {
                     stack.pop();
                 }
-                // A delimiter that closes nothing open: the parser skips it, as stray padding.
-                (0xE00D | 0xE0DD, _) => {}
-                _ => return Err(format!("item tag {tag} at byte {pos} outside a sequence")),
+                // A delimiter that closes nothing open, or an item outside a sequence: the parser
+                // would read it as something else, so the walk stops here.
+                _ => return Err(format!("item or delimiter tag {tag} at byte {at} where none belongs")),
             }
             continue;
+        }
+        if let Some(Open::Sequence { .. }) = stack.last() {
+            return Err(format!("element {tag} at byte {pos} where a sequence's item should start"));
         }
         // An element: VR and length as the encoding says.
         let (vr, len, header) = if enc.explicit {
