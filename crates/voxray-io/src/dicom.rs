@@ -263,9 +263,7 @@ fn read_slice(path: &Path, opts: &ReadOptions) -> Result<Option<Slice>, ReadErro
     let corrupt = |what: String| ReadError::Corrupt { path: path.to_path_buf(), what };
 
     // The file meta group (explicit VR little endian) is walked before the parser reads it.
-    let meta_encoding = Encoding { explicit: true, big_endian: false };
-    let meta_end = scan_structure(&bytes, start + 4, meta_encoding, Some(0x0002))
-        .map_err(|e| hdr(format!("file meta group: {e}")))?;
+    let meta_end = scan_meta(&bytes, start + 4).map_err(|e| hdr(format!("file meta group: {e}")))?;
 
     // The transfer syntax must be native, so that PixelData holds the samples themselves.
     let meta = guard(path, || FileMetaTable::from_reader(body))
@@ -439,6 +437,19 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 
+/// Walks the file meta group at `start` as the parser reads it: a group length element
+/// (0002,0000) UL, then elements until that many bytes are read, whatever their tags. Returns
+/// where the data set starts.
+fn scan_meta(data: &[u8], start: usize) -> Result<usize, String> {
+    let head = data.get(start..start + 12).ok_or("the file ends inside the meta group's length")?;
+    if head[..8] != [0x02, 0x00, 0x00, 0x00, b'U', b'L', 0x04, 0x00] {
+        return Err("it does not start with its group length (0002,0000) UL".into());
+    }
+    let length = u32::from_le_bytes([head[8], head[9], head[10], head[11]]) as usize;
+    let end = (start + 12).checked_add(length).ok_or("its group length overflows")?;
+    scan_structure(data, start + 12, Encoding { explicit: true, big_endian: false }, Some(end))
+}
+
 /// The deepest nesting of sequences a slice may have: real image headers nest a handful deep.
 /// Bounding it keeps the DICOM parser's recursion off the end of the stack.
 pub const MAX_SEQUENCE_DEPTH: usize = 24;
@@ -483,15 +494,15 @@ impl Open {
     }
 }
 
-/// Walks the elements of `data` (from `start`, until the end or, with `group_only`, the first
-/// element outside that group) without recursion or allocation beyond a stack of open sequences,
+/// Walks the elements of `data` (from `start`, until the end or, with `stop`, the first element
+/// at or after that offset outside any sequence) without recursion or allocation beyond a stack of open sequences,
 /// checking that every element's declared length fits the bytes that hold it and that sequences
 /// nest at most [`MAX_SEQUENCE_DEPTH`] deep. Returns where the walk stopped.
 ///
 /// The DICOM parser allocates a buffer of an element's declared length before reading it and
 /// recurses into nested sequences; this walk runs first, so that neither a lying length nor a
 /// deeply nested file reaches it.
-fn scan_structure(data: &[u8], start: usize, encoding: Encoding, group_only: Option<u16>) -> Result<usize, String> {
+fn scan_structure(data: &[u8], start: usize, encoding: Encoding, stop: Option<usize>) -> Result<usize, String> {
     const UNDEFINED: u32 = 0xFFFF_FFFF;
     let mut stack: Vec<Open> = Vec::new();
     let mut pos = start;
@@ -523,9 +534,9 @@ fn scan_structure(data: &[u8], start: usize, encoding: Encoding, group_only: Opt
             return Err(format!("an element header at byte {pos} runs past the end of the data"));
         }
         let (group, element) = (u16_at(pos), u16_at(pos + 2));
-        if let Some(g) = group_only
+        if let Some(stop) = stop
             && stack.is_empty()
-            && group != g
+            && pos >= stop
         {
             return Ok(pos);
         }

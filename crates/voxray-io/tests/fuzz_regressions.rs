@@ -5,12 +5,49 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use std::alloc::{GlobalAlloc, Layout, System};
 use std::os::unix::process::CommandExt;
 use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use voxray_io::harness;
 
 use harness::TARGETS;
+
+/// Records the largest single allocation asked for, granted or not: a reader that asks for a
+/// declared length it was never given shows here even where the allocation fails gracefully.
+struct Tracking;
+
+static LARGEST: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: every call is passed on to the system allocator unchanged.
+unsafe impl GlobalAlloc for Tracking {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        LARGEST.fetch_max(layout.size(), Ordering::Relaxed);
+        // SAFETY: the caller's contract, passed on.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        LARGEST.fetch_max(layout.size(), Ordering::Relaxed);
+        // SAFETY: as above.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        LARGEST.fetch_max(new_size, Ordering::Relaxed);
+        // SAFETY: as above.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: as above.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Tracking = Tracking;
+
+/// The largest allocation a fuzzed read may ask for: four times the harness's 64 MiB budget.
+const LARGEST_ALLOWED: usize = 4 * harness::BUDGET as usize;
 
 /// The address space a saved finding runs in: the harness's budget is 64 MiB, so a reader that
 /// allocates a declared length it was never given runs out of this long before the machine does.
@@ -25,7 +62,8 @@ fn every_saved_fuzz_finding_runs_cleanly() {
         for entry in entries {
             let p = entry.unwrap().path();
             // Each in a child of this test binary (running `one_saved_finding` alone), under an
-            // address-space limit: a panic, an abort or an allocation past the limit fails it.
+            // address-space limit: a panic, an abort, an allocation past the limit, or one asked
+            // for past LARGEST_ALLOWED even where it fails gracefully, fails it.
             let mut cmd = std::process::Command::new(std::env::current_exe().unwrap());
             cmd.args(["--exact", "one_saved_finding", "--test-threads=1", "--quiet"])
                 .env("VOXRAY_FUZZ_TARGET", name)
@@ -63,7 +101,11 @@ fn one_saved_finding() {
         return;
     };
     let target = TARGETS.iter().find(|(n, _)| *n == name).map(|(_, t)| *t).unwrap();
-    target(&std::fs::read(path).unwrap());
+    let data = std::fs::read(path).unwrap();
+    LARGEST.store(0, Ordering::Relaxed);
+    target(&data);
+    let largest = LARGEST.load(Ordering::Relaxed);
+    assert!(largest <= LARGEST_ALLOWED, "{name}: an allocation of {largest} bytes was asked for");
 }
 
 #[test]
