@@ -587,11 +587,18 @@ fn scan_structure(data: &[u8], start: usize, encoding: Encoding, stop: Option<us
                 (vr, u32::from(u16_at(pos + 6)), 8)
             }
         } else {
-            use dicom_core::dictionary::{DataDictionary, DataDictionaryEntry, VirtualVr};
-            let vr = match dicom_dictionary_std::StandardDataDictionary.by_tag(Tag(group, element)).map(|e| e.vr()) {
-                Some(VirtualVr::Exact(dicom_core::VR::SQ)) => *b"SQ",
-                _ => *b"UN",
+            // The VR the parser takes: pixel and overlay data are OW, every other tag's comes
+            // from the dictionary (UN where it has none).
+            use dicom_core::dictionary::{DataDictionary, DataDictionaryEntry};
+            let vr = if (group, element) == (0x7FE0, 0x0010) || (group >> 8 == 0x60 && element == 0x3000) {
+                dicom_core::VR::OW
+            } else {
+                dicom_dictionary_std::StandardDataDictionary
+                    .by_tag(Tag(group, element))
+                    .map_or(dicom_core::VR::UN, |e| e.vr().relaxed())
             };
+            let name = vr.to_string().as_bytes();
+            let vr = [name[0], name[1]];
             (vr, u32_at(pos + 4), 8)
         };
         pos += header;
@@ -610,7 +617,27 @@ fn scan_structure(data: &[u8], start: usize, encoding: Encoding, stop: Option<us
                 ));
             }
         } else {
+            // The parser reads a numeric value as whole numbers of its size and moves on by
+            // those bytes only: a length that is not a multiple of it would leave the parser
+            // elsewhere than this walk (and is not DICOM).
+            let size = value_size(&vr);
+            if len as usize % size != 0 {
+                let vr = String::from_utf8_lossy(&vr);
+                return Err(format!(
+                    "element {tag} at byte {at}: {len} bytes of {vr} are not whole {size}-byte values"
+                ));
+            }
             pos = fits(pos, len)?;
         }
+    }
+}
+
+/// The bytes of one value of a numeric VR (1 for every other).
+fn value_size(vr: &[u8; 2]) -> usize {
+    match vr {
+        b"US" | b"SS" | b"OW" => 2,
+        b"UL" | b"SL" | b"FL" | b"OF" | b"OL" | b"AT" => 4,
+        b"FD" | b"OD" | b"SV" | b"UV" | b"OV" => 8,
+        _ => 1,
     }
 }
