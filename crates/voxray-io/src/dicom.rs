@@ -621,7 +621,7 @@ fn scan_structure(data: &[u8], start: usize, encoding: Encoding, stop: Option<us
             // those bytes only: a length that is not a multiple of it would leave the parser
             // elsewhere than this walk (and is not DICOM).
             let size = value_size(&vr);
-            if len as usize % size != 0 {
+            if !(len as usize).is_multiple_of(size) {
                 let vr = String::from_utf8_lossy(&vr);
                 return Err(format!(
                     "element {tag} at byte {at}: {len} bytes of {vr} are not whole {size}-byte values"
