@@ -64,7 +64,7 @@ pub fn parse_bytes(s: &str) -> Result<u64, String> {
     };
     let n: f64 = num.parse().map_err(|_| format!("expected a size like 8G or 512M, got '{s}'"))?;
     if !(n.is_finite() && n > 0.0) {
-        return Err(format!("memory cap must be positive, got '{s}'"));
+        return Err(format!("a memory budget must be positive, got '{s}'"));
     }
     Ok((n * mul as f64) as u64)
 }

@@ -61,7 +61,7 @@ fn parse_scalar_type(s: &str) -> Result<ScalarType> {
 }
 
 /// Loads the input (see [`load_raw_input`]), applies `--resample`, and checks that classifying,
-/// encoding and rendering it fits the memory cap.
+/// encoding and rendering it fits the memory budget.
 pub fn load_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input> {
     let mut input = load_raw_input(args, scene)?;
     let budget = args.budget();

@@ -1,15 +1,20 @@
 //! DICOM series reader: a directory of single-frame slices, stacked into one volume.
 //!
-//! Every file with the DICOM magic (`DICM`) is a slice; other files (a CITATION.txt, a DICOMDIR)
-//! are skipped. Slices must share size, orientation, pixel spacing and voxel type, be stored in a
+//! Every file with the DICOM magic (`DICM`, told by a file's first 132 bytes) is a slice, and so
+//! must every file named `.dcm`, `.dicom` or `.ima` be; other files (a CITATION.txt) and a
+//! DICOMDIR are skipped. A series loads every slice or fails naming the one that is wrong. Slices
+//! must share size, orientation, pixel spacing and voxel type, be stored in a
 //! native uncompressed transfer syntax, and lie evenly spaced along one line. They are sorted by
 //! their position along the slice normal (row × column direction cosines).
 //!
 //! Invariant: the volume is in RAS+ world space (DICOM's LPS with x and y negated), its z axis
 //! runs from the first to the last slice in position order, and its voxels are the stored values
 //! with the common RescaleSlope/RescaleIntercept as value scaling — or, when slices disagree on
-//! the rescale, physical `f32` values with identity scaling. Every slice and the stacked volume are
-//! checked against the memory cap before their buffers exist.
+//! the rescale, physical `f32` values with identity scaling. The whole series is checked against
+//! the memory budget once its first slice is read, before the others are. Before the DICOM parser
+//! sees a slice, a walk (`scan_structure`) reads it as the parser will, without recursion: every length
+//! within the file, numeric values whole, sequences at most [`MAX_SEQUENCE_DEPTH`] deep; the
+//! parser recurses on nesting and allocates declared lengths, so neither may reach it unchecked.
 
 use std::path::{Path, PathBuf};
 
