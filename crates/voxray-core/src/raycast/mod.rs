@@ -12,7 +12,7 @@ pub mod sample;
 
 pub use march::Kernel;
 
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use glam::{DMat3, DVec3, Mat3};
@@ -173,6 +173,9 @@ pub enum RenderError {
         /// The largest value allowed.
         hi: f64,
     },
+    /// A scene asked for before what its method walks (the classification, the coding) was made.
+    #[error("method {0} needs its classification and coding prepared before its scene is made")]
+    Unprepared(&'static str),
     /// The volume's box has no extent: a single voxel, nothing for a ray to cross.
     #[error("the volume is a single voxel ({0}×{1}×{2}); a render needs at least two voxels along some axis")]
     Degenerate(usize, usize, usize),
@@ -355,6 +358,49 @@ pub struct Frame {
     pub stats: Stats,
 }
 
+/// Where a volume's box lies in the scene.
+struct BoxInScene {
+    /// Linear part and offset of the scene position of an index-space point.
+    scene_from_index: DMat3,
+    scene_offset_of_index: DVec3,
+    center_in_scene: DVec3,
+    /// The corners of the box `[0, dims − 1]`.
+    corners: [DVec3; 8],
+}
+
+impl BoxInScene {
+    fn new(geometry: &Geometry, placement: &Placement) -> BoxInScene {
+        let world_from_index = geometry.world_from_index;
+        let extent =
+            DVec3::new((geometry.dims[0] - 1) as f64, (geometry.dims[1] - 1) as f64, (geometry.dims[2] - 1) as f64);
+        let center_in_world = geometry.origin + world_from_index * (extent * 0.5);
+        let (scene_from_world, scene_offset) = placement.scene_from_world(center_in_world);
+        let scene_from_index: DMat3 = scene_from_world * world_from_index;
+        let scene_offset_of_index = scene_from_world * geometry.origin + scene_offset;
+        let center_in_scene = scene_from_world * center_in_world + scene_offset;
+        let corners: [DVec3; 8] = std::array::from_fn(|k| {
+            let c = DVec3::new(
+                if k & 1 != 0 { extent.x } else { 0.0 },
+                if k & 2 != 0 { extent.y } else { 0.0 },
+                if k & 4 != 0 { extent.z } else { 0.0 },
+            );
+            scene_from_index * c + scene_offset_of_index
+        });
+        BoxInScene { scene_from_index, scene_offset_of_index, center_in_scene, corners }
+    }
+
+    fn radius(&self) -> f64 {
+        self.corners.iter().map(|c| c.distance(self.center_in_scene)).fold(0.0, f64::max)
+    }
+}
+
+/// The centre of a volume's box placed in the scene, and the radius of the sphere about it that
+/// holds the box: what [`Scene::center`] and [`Scene::radius`] give, without classifying.
+pub fn bounds_in_scene(geometry: &Geometry, placement: &Placement) -> (DVec3, f64) {
+    let b = BoxInScene::new(geometry, placement);
+    (b.center_in_scene, b.radius())
+}
+
 /// Everything a render needs besides the camera, prepared once: the classified volume, where it sits
 /// in the scene, lights, material and settings. Immutable and shared by all threads.
 pub struct Scene<'a> {
@@ -388,26 +434,12 @@ impl<'a> Scene<'a> {
         settings: RenderSettings,
     ) -> Scene<'a> {
         assert_eq!(opacity.dims(), geometry.dims, "opacity volume and geometry disagree on dims");
-        let world_from_index = geometry.world_from_index;
-        let extent =
-            DVec3::new((geometry.dims[0] - 1) as f64, (geometry.dims[1] - 1) as f64, (geometry.dims[2] - 1) as f64);
-        let center_in_world = geometry.origin + world_from_index * (extent * 0.5);
-        let (scene_from_world, scene_offset) = placement.scene_from_world(center_in_world);
+        let placed = BoxInScene::new(geometry, placement);
+        let radius_in_scene = placed.radius();
+        let BoxInScene { scene_from_index, scene_offset_of_index, center_in_scene, corners } = placed;
         // scene = S·(origin + W·index) + s  ⇒  index = (S·W)⁻¹ · (scene − S·origin − s)
-        let scene_from_index: DMat3 = scene_from_world * world_from_index;
         let index_from_scene = scene_from_index.inverse();
-        let scene_offset_of_index = scene_from_world * geometry.origin + scene_offset;
         let offset = -(index_from_scene * scene_offset_of_index);
-        let center_in_scene = scene_from_world * center_in_world + scene_offset;
-        let corners: [DVec3; 8] = std::array::from_fn(|k| {
-            let c = DVec3::new(
-                if k & 1 != 0 { extent.x } else { 0.0 },
-                if k & 2 != 0 { extent.y } else { 0.0 },
-                if k & 4 != 0 { extent.z } else { 0.0 },
-            );
-            scene_from_index * c + scene_offset_of_index
-        });
-        let radius_in_scene = corners.iter().map(|c| c.distance(center_in_scene)).fold(0.0, f64::max);
         let m = index_from_scene.as_mat3();
         Scene {
             opacity,
@@ -779,6 +811,23 @@ pub fn render_with_progress(
     height: usize,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Frame {
+    let never = AtomicBool::new(false);
+    render_cancellable(scene, camera, width, height, progress, &never)
+        .unwrap_or_else(|| Frame { image: Image::new(width, height), stats: Stats::default() })
+}
+
+/// [`render_with_progress`] that stops when `cancel` is set: each band checks it before its rays
+/// are cast, so a render stops within a band's time of the flag; a cancelled render returns
+/// `None` (no partial frame). The frame of a render that was not cancelled is the same as
+/// [`render`]'s.
+pub fn render_cancellable(
+    scene: &Scene,
+    camera: &Camera,
+    width: usize,
+    height: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Option<Frame> {
     let start = Instant::now();
     let kernel = march::Kernel::new(scene);
     let pixels = camera.pixels(width, height);
@@ -805,6 +854,9 @@ pub fn render_with_progress(
         .map(|(band, px)| {
             let (y0, y1) = (band * GROUP_ROWS, (band * GROUP_ROWS + GROUP_ROWS).min(height));
             let mut stats = Stats::default();
+            if cancel.load(Ordering::Relaxed) {
+                return stats;
+            }
             cast_band(&kernel, &pixels, &spans[y0..y1], occupied.as_ref(), y0, width, px, &mut stats);
             // Every pixel is a ray cast (`begin` counted those in the spans).
             stats.rays = px.len() as u64;
@@ -821,8 +873,11 @@ pub fn render_with_progress(
             *p = [l, l, l, p[3]];
         }
     }
+    if cancel.load(Ordering::Relaxed) {
+        return None;
+    }
     stats.time_ms = start.elapsed().as_secs_f64() * 1e3;
-    Frame { image, stats }
+    Some(Frame { image, stats })
 }
 
 #[cfg(test)]
