@@ -6,7 +6,7 @@
 use anyhow::Result;
 use clap::Args;
 use serde_json::json;
-use voxray_core::raycast;
+use voxray_core::raycast::{self, Method, RenderSettings};
 
 use crate::args::{InputArgs, RenderArgs};
 use crate::progress::Progress;
@@ -42,17 +42,16 @@ fn median(v: &mut [f64]) -> f64 {
 #[allow(clippy::too_many_arguments)]
 fn bound_report(
     job: &crate::setup::Job,
-    volume: &voxray_core::Volume,
-    opacity: &voxray_core::transfer::OpacityVolume,
+    session: &voxray::Session,
     view: &crate::setup::ViewJob,
     (w, h): (usize, usize),
     frames: usize,
     json: bool,
     name: &str,
 ) -> Result<()> {
-    let mut exact = job.with_method(voxray_core::raycast::Method::Reference);
-    exact.settings.early_termination = 1.0;
-    let scene = exact.scene(volume, opacity, None, &view.lights);
+    let exact = RenderSettings { method: Method::Reference, early_termination: 1.0, ..job.settings };
+    let scene = session.scene(&exact, &view.lights)?;
+    scene.check_work(w, h)?;
     let camera = &view.camera;
     let threads = rayon::current_num_threads() as f64;
     let (mut bound, mut full) = (Vec::new(), Vec::new());
@@ -84,13 +83,17 @@ fn bound_report(
 
 /// Runs `voxray bench`.
 pub fn run(cmd: BenchCmd) -> Result<()> {
-    let (scene_def, input, job) = setup::open(&cmd.input, &cmd.render)?;
+    let (scene_def, mut input, job) = setup::open(&cmd.input, &cmd.render)?;
     let (w, h) = job.size;
     setup::with_threads(job.threads(), || -> Result<()> {
-        let prep = job.prepare(&input.volume)?;
-        let views = job.views_of(&input.volume, &prep.opacity)?;
-        let scenes: Vec<_> =
-            views.iter().map(|v| job.scene(&input.volume, &prep.opacity, prep.coding.as_ref(), &v.lights)).collect();
+        let method = job.settings.method;
+        let prep = job.prepare(&mut input.session, method)?;
+        if cmd.bound {
+            job.prepare(&mut input.session, Method::Reference)?;
+        }
+        let session = &input.session;
+        let views = job.views_of(session)?;
+        let scenes = views.iter().map(|v| job.scene(session, method, &v.lights)).collect::<Result<Vec<_>>>()?;
         let frames = cmd.frames as usize;
         let bar = Progress::new(frames as u64 + 1, "bench");
         let mut times = Vec::with_capacity(frames);
@@ -119,7 +122,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         let view = format!("{:?}", job.view).to_lowercase();
         let threads = rayon::current_num_threads();
         if cmd.bound {
-            bound_report(&job, &input.volume, &prep.opacity, &views[0], (w, h), frames, cmd.json, &name)?;
+            bound_report(&job, session, &views[0], (w, h), frames, cmd.json, &name)?;
         }
         if cmd.json {
             let o = json!({
@@ -127,7 +130,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 "frames": frames, "ms_median": med, "ms_min": min, "ms_max": max,
                 "samples": mean_samples.round() as u64, "samples_per_ray": mean_samples / rays.max(1) as f64,
                 "threads": threads, "classify_ms": prep.classify_ms, "encode_ms": prep.encode_ms, "encode_cached": prep.cached,
-                "avg_coherence_distance": prep.coding.as_ref().map(|c| c.stats().avg_coherence),
+                "avg_coherence_distance": session.coding(method).map(|c| c.stats().avg_coherence),
                 "fetches_per_ray": fetches / rays.max(1) as f64, "ms_all": times,
                 "simd": raycast::Kernel::new(&scenes[0]).simd().name(),
                 "evaluated_per_ray": last.evaluated as f64 / rays.max(1) as f64,

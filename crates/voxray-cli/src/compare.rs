@@ -67,17 +67,17 @@ fn timed_pair(
 
 /// Runs `voxray compare`.
 pub fn run(cmd: CompareCmd) -> Result<()> {
-    let (scene_def, input, job) = setup::open(&cmd.input, &cmd.render)?;
+    let (scene_def, mut input, job) = setup::open(&cmd.input, &cmd.render)?;
     let (ma, mb) = (parse_method(&cmd.method_a)?, parse_method(&cmd.method_b)?);
     let (w, h) = job.size;
     setup::with_threads(job.threads(), || -> Result<()> {
-        let (ja, jb) = (job.with_method(ma), job.with_method(mb));
         // Filter and classify once; each method gets the coding it needs.
-        let pa = ja.prepare(&input.volume)?;
-        let (coding_b, _, encode_b_ms) = jb.code(pa.classified(&input.volume), &pa.opacity, mb);
-        let view = job.views_of(&input.volume, &pa.opacity)?.into_iter().next().context("no view to render")?;
-        let sa = ja.scene(&input.volume, &pa.opacity, pa.coding.as_ref(), &view.lights);
-        let sb = jb.scene(&input.volume, &pa.opacity, coding_b.as_ref(), &view.lights);
+        let pa = job.prepare(&mut input.session, ma)?;
+        let pb = job.prepare(&mut input.session, mb)?;
+        let session = &input.session;
+        let view = job.views_of(session)?.into_iter().next().context("no view to render")?;
+        let sa = job.scene(session, ma, &view.lights)?;
+        let sb = job.scene(session, mb, &view.lights)?;
         let (fa, fb) = timed_pair(&sa, &sb, &view.camera, (w, h), cmd.frames);
         let err = error_percent(&fa.image, &fb.image);
         let path = |s: &str| {
@@ -93,8 +93,9 @@ pub fn run(cmd: CompareCmd) -> Result<()> {
             voxray_io::image_out::write_png(&p, img, gray).context("cannot write an image")?;
         }
         // The coding statistics are those of whichever side encodes coherence.
-        let coding = coding_b.as_ref().or(pa.coding.as_ref());
-        let encode_ms = if coding_b.is_some() { encode_b_ms } else { pa.encode_ms };
+        let (coding_a, coding_b) = (session.coding(ma), session.coding(mb));
+        let coding = coding_b.or(coding_a);
+        let encode_ms = if coding_b.is_some() { pb.encode_ms } else { pa.encode_ms };
         let encoder = coding.map(|c| c.encoder().name()).unwrap_or("none");
         let avg = coding.map(|c| c.stats().avg_coherence).unwrap_or(0.0);
         let (a, b) = (&fa.stats, &fb.stats);

@@ -28,11 +28,13 @@ pub struct EncodeCmd {
 
 /// Runs `voxray encode`.
 pub fn run(cmd: EncodeCmd) -> Result<()> {
-    let (_, input, job) = setup::open(&cmd.input, &cmd.render)?;
+    let (_, mut input, job) = setup::open(&cmd.input, &cmd.render)?;
     setup::with_threads(job.threads(), || -> Result<()> {
         // Filter and classify as a render would; the coding itself is always built afresh here.
-        let prep = job.with_method(voxray_core::raycast::Method::Reference).prepare(&input.volume)?;
-        let (volume, opacity) = (prep.classified(&input.volume), &prep.opacity);
+        job.prepare(&mut input.session, voxray_core::raycast::Method::Reference)?;
+        let session = &input.session;
+        let volume = session.classified_volume();
+        let opacity = session.opacity().context("the volume was not classified")?;
         let spinner = indicatif::ProgressBar::new_spinner();
         if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
             spinner.set_message(format!("encoding ({})", job.encoder.name()));

@@ -52,7 +52,7 @@ fn percentile(bins: &[u64], lo: f64, hi: f64, q: f64) -> f64 {
 pub fn run(cmd: InfoCmd) -> Result<()> {
     let scene = setup::bench_scene(&cmd.input)?;
     let input = setup::load_input(&cmd.input, scene)?;
-    let v = &input.volume;
+    let v = input.session.volume();
     let d = v.dims();
     let (lo, hi) = v.physical_range();
     let (slo, shi) = v.scalars().min_max().unwrap_or((0.0, 0.0));

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use serde_json::json;
-use voxray_core::raycast;
+use voxray::Cancel;
 
 use crate::args::{InputArgs, RenderArgs};
 use crate::progress::Progress;
@@ -31,40 +31,46 @@ pub struct RenderCmd {
 
 /// Runs `voxray render`.
 pub fn run(cmd: RenderCmd) -> Result<()> {
-    let (_, input, job) = setup::open(&cmd.input, &cmd.render)?;
+    let (_, mut input, job) = setup::open(&cmd.input, &cmd.render)?;
     let (w, h) = job.size;
     setup::with_threads(job.threads(), || -> Result<()> {
-        let prep = job.prepare(&input.volume)?;
-        let (opacity, classify_ms) = (&prep.opacity, prep.classify_ms);
-        let views = job.views_of(&input.volume, opacity)?;
+        let session = &mut input.session;
+        let prep = job.prepare(session, job.settings.method)?;
+        let classify_ms = prep.classify_ms;
+        let views = job.views_of(session)?;
         let mut frames = Vec::new();
         for v in &views {
-            let scene = job.scene(&input.volume, opacity, prep.coding.as_ref(), &v.lights);
+            session.set_lights(v.lights.clone());
             let bar = Progress::new(1, &v.label);
-            let frame = raycast::render_with_progress(&scene, &v.camera, w, h, &|d, n| bar.update(d, n));
+            let frame = session
+                .render_with_progress(&v.camera, &job.settings, (w, h), &Cancel::new(), &|d, n| bar.update(d, n))
+                .with_context(|| format!("view {}", v.label))?;
             bar.finish();
             let out = if views.len() > 1 { setup::labelled_path(&cmd.output, &v.label) } else { cmd.output.clone() };
             voxray_io::image_out::write_png(&out, &frame.image, job.settings.gray).context("cannot write the image")?;
             frames.push((v.label.clone(), out, frame.stats));
         }
         let threads = rayon::current_num_threads();
+        let volume = session.volume();
+        let coding = session.coding(job.settings.method);
+        let occupancy = session.opacity().map_or(0.0, |o| o.occupancy());
         if cmd.json {
             let fr: Vec<_> = frames
                 .iter()
                 .map(|(l, o, s)| json!({"view": l, "output": o, "stats": s, "samples_per_ray": s.samples_per_ray()}))
                 .collect();
-            let d = input.volume.dims();
+            let d = volume.dims();
             let out = json!({
                 "input": input.label, "format": input.format, "dims": d,
-                "scalar_type": input.volume.scalar_type().name(),
+                "scalar_type": volume.scalar_type().name(),
                 "size": [w, h], "method": job.settings.method.name(), "threads": threads,
                 "classify_ms": classify_ms, "encode_ms": prep.encode_ms, "encode_cached": prep.cached,
-                "encoding": prep.coding.as_ref().map(|c| c.stats()),
-                "occupancy": opacity.occupancy(), "frames": fr,
+                "encoding": coding.map(|c| c.stats()),
+                "occupancy": occupancy, "frames": fr,
             });
             out!("{}", serde_json::to_string_pretty(&out)?)?;
         } else if cmd.stats {
-            let d = input.volume.dims();
+            let d = volume.dims();
             out!(
                 "{} ({}, {}×{}×{} {}), {w}×{h}, method {}, {threads} threads",
                 input.label,
@@ -72,11 +78,11 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
                 d[0],
                 d[1],
                 d[2],
-                input.volume.scalar_type(),
+                volume.scalar_type(),
                 job.settings.method.name()
             )?;
-            out!("  classify {classify_ms:9.1} ms   occupancy {:.1} %", opacity.occupancy() * 100.0)?;
-            if let Some(c) = &prep.coding {
+            out!("  classify {classify_ms:9.1} ms   occupancy {:.1} %", occupancy * 100.0)?;
+            if let Some(c) = coding {
                 out!(
                     "  encode   {:9.1} ms{}   encoder {}, bound {}, average coherence distance {:.3}",
                     prep.encode_ms,

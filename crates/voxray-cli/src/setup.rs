@@ -4,7 +4,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
-use voxray_core::accel::{Coding, Encoder};
+use voxray::{Preparation, Session};
+use voxray_core::accel::Encoder;
 use voxray_core::camera::{Camera, Placement, Projection};
 use voxray_core::raycast::{self, Interpolation, Method, RenderSettings, Scene, SegmentMode, Simd};
 use voxray_core::shade::{Light, Material};
@@ -18,10 +19,10 @@ use voxray_io::{Endian, ReadOptions};
 use crate::args::{EndianArg, InputArgs, RenderArgs};
 use crate::scenes::{self, BenchScene, View};
 
-/// A volume and where it came from.
+/// A volume, the session over it, and where it came from.
 pub struct Input {
-    /// The volume.
-    pub volume: Volume,
+    /// The session: the volume and what is made from it.
+    pub session: Session,
     /// Format name.
     pub format: &'static str,
     /// What to call it in messages.
@@ -33,8 +34,9 @@ pub struct Input {
 /// Everything a subcommand starts from: the `--scene` (if any), the loaded input and the job.
 pub fn open(input: &InputArgs, render: &RenderArgs) -> Result<(Option<&'static BenchScene>, Input, Job)> {
     let scene = bench_scene(input)?;
-    let loaded = load_input(input, scene)?;
+    let mut loaded = load_input(input, scene)?;
     let job = Job::new(render, input, scene, &loaded)?;
+    job.configure(&mut loaded.session, input.budget())?;
     Ok((scene, loaded, job))
 }
 
@@ -60,43 +62,34 @@ fn parse_scalar_type(s: &str) -> Result<ScalarType> {
     })
 }
 
-/// Loads the input (see [`load_raw_input`]), applies `--resample`, and checks that classifying,
-/// encoding and rendering it fits the memory budget.
+/// Loads the input (see [`load_raw_input`]) and applies `--resample`. (The readers checked a
+/// file's pipeline bytes against the memory budget from its header; the session checks the
+/// phantom's and a resampled volume's before it classifies.)
 pub fn load_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input> {
-    let mut input = load_raw_input(args, scene)?;
+    let (mut volume, format, mut label, is_phantom) = load_raw_input(args, scene)?;
     let budget = args.budget();
     if let Some(dims) = args.resample {
         // The resampling works in f64 before converting to the stored type.
         let voxels = dims.iter().map(|&d| d as u128).product::<u128>();
-        let bytes = voxels * (8 + input.volume.scalar_type().size() as u128);
-        if bytes + pipeline_bytes(voxels, input.volume.scalar_type()) > budget as u128 {
+        let bytes = voxels * (8 + volume.scalar_type().size() as u128) + pipeline_bytes(voxels, volume.scalar_type());
+        if bytes > budget as u128 {
             bail!(
                 "--resample {dims:?} needs {} with the pipeline, more than the memory budget of {} (--max-memory)",
-                human_bytes(bytes + pipeline_bytes(voxels, input.volume.scalar_type())),
+                human_bytes(bytes),
                 human_bytes(budget as u128)
             );
         }
-        input.volume = input.volume.resampled(dims).context("--resample")?;
-        input.label = format!("{} resampled to {}×{}×{}", input.label, dims[0], dims[1], dims[2]);
+        volume = volume.resampled(dims).context("--resample")?;
+        label = format!("{label} resampled to {}×{}×{}", dims[0], dims[1], dims[2]);
     }
-    // The readers checked the file's voxels before reading them; the phantom and a resampled
-    // volume are checked here.
-    let needed = pipeline_bytes(input.volume.len() as u128, input.volume.scalar_type());
-    if needed > budget as u128 {
-        bail!(
-            "{}: loading, classifying, encoding and rendering {} voxels needs about {}, more than the memory budget \
-             of {}; raise --max-memory or --resample to fewer voxels",
-            input.label,
-            input.volume.len(),
-            human_bytes(needed),
-            human_bytes(budget as u128)
-        );
-    }
-    Ok(input)
+    let mut session = Session::new(volume);
+    session.set_budget(budget);
+    Ok(Input { session, format, label, is_phantom })
 }
 
 /// Loads the input: a file or DICOM directory, a raw file or series, a scene's file, or the phantom.
-fn load_raw_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input> {
+/// Returns the volume, its format's name, its label and whether it is the phantom.
+fn load_raw_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<(Volume, &'static str, String, bool)> {
     let opts = ReadOptions::with_budget(args.budget());
     let path: PathBuf = match (&args.input, scene) {
         (Some(p), _) => p.clone(),
@@ -113,12 +106,7 @@ fn load_raw_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input>
         }
         (None, None) => {
             let n = args.phantom_size as usize;
-            return Ok(Input {
-                volume: phantom::shepp_logan(n),
-                format: "procedural",
-                label: format!("Shepp–Logan phantom {n}³"),
-                is_phantom: true,
-            });
+            return Ok((phantom::shepp_logan(n), "procedural", format!("Shepp–Logan phantom {n}³"), true));
         }
     };
     let label = path.display().to_string();
@@ -145,13 +133,13 @@ fn load_raw_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input>
             }
             None => voxray_io::raw::read_raw(&path, &spec, &opts)?,
         };
-        return Ok(Input { volume, format: "raw", label, is_phantom: false });
+        return Ok((volume, "raw", label, false));
     }
     if args.raw_type.is_some() || args.raw_series.is_some() || args.raw_spacing.is_some() {
         bail!("--raw-type, --raw-series and --raw-spacing describe raw input and need --raw-dims");
     }
     let (volume, format) = voxray_io::load(&path, &opts)?;
-    Ok(Input { volume, format: format.name(), label, is_phantom: false })
+    Ok((volume, format.name(), label, false))
 }
 
 /// The largest transfer-function file read: 16 MiB (one is a few hundred bytes).
@@ -322,42 +310,46 @@ impl Job {
         })
     }
 
-    /// Prepares the render scene for a classified volume (and its coding array, for `old`/`new`).
-    pub fn scene<'a>(
-        &self,
-        volume: &Volume,
-        opacity: &'a voxray_core::transfer::OpacityVolume,
-        coding: Option<&'a Coding>,
-        lights: &[Light],
-    ) -> Scene<'a> {
-        let scene = Scene::new(opacity, &volume.geometry(), &self.placement, lights, &self.material, self.settings);
-        match coding {
-            Some(c) => scene.with_coding(c),
-            None => scene,
-        }
+    /// Sets the session up as the options say: transfer function, noise filter (its defaults
+    /// resolved against the data), encoder and bound, cache, placement, material and budget.
+    pub fn configure(&self, session: &mut Session, budget: u64) -> Result<()> {
+        session.set_transfer_function(self.tf.clone()).context("the transfer function")?;
+        session.set_diffusion(self.diffusion(session.volume())).context("--denoise")?;
+        session.set_encoder(self.encoder, self.edc_bound).context("--encoder/--edc-bound")?;
+        session.set_cache_dir((!self.args.no_cache).then(|| self.cache_dir()));
+        session.set_placement(self.placement).context("the volume's placement (--rotate, --scale, --translate)")?;
+        session.set_material(self.material);
+        session.set_budget(budget);
+        Ok(())
     }
 
-    /// The views of the job for a classified volume (cameras need the volume's place in the scene,
-    /// which does not depend on the lights).
-    ///
-    /// Every view's camera is checked, and the frame's work bounded ([`Scene::check_work`]): a
-    /// render that would take for ever is refused with the range that would make it finish.
-    pub fn views_of(&self, volume: &Volume, opacity: &voxray_core::transfer::OpacityVolume) -> Result<Vec<ViewJob>> {
-        let probe = self.scene(volume, opacity, None, &[]);
-        let (w, h) = self.size;
-        probe.check_work(w, h).context("this render cannot be done as asked")?;
-        let views = self.views(probe.center(), probe.radius());
+    /// The views of the job, with cameras placed around the volume as it sits in the session's
+    /// scene; every camera is checked (the frame's work is checked as it renders).
+    pub fn views_of(&self, session: &Session) -> Result<Vec<ViewJob>> {
+        let (center, radius) = session.bounds();
+        let views = self.views(center, radius);
         for v in &views {
             raycast::validate_camera(&v.camera).with_context(|| format!("the camera of view {}", v.label))?;
         }
         Ok(views)
     }
 
-    /// The same job with another method.
-    pub fn with_method(&self, method: Method) -> Job {
-        let mut j = self.clone();
-        j.settings.method = method;
-        j
+    /// Prepares what the job's method (or `method`) needs in the session, warning on stderr where
+    /// the cache could not be written.
+    pub fn prepare(&self, session: &mut Session, method: Method) -> Result<Preparation> {
+        let report = session.prepare(method).map_err(budget_hint)?;
+        if let Some(w) = &report.cache_warning {
+            note!("voxray: warning: {w}");
+        }
+        Ok(report)
+    }
+
+    /// The session's scene for the job's settings with `method`, lit by `lights`, checked for a
+    /// `size` frame.
+    pub fn scene<'a>(&self, session: &'a Session, method: Method, lights: &[Light]) -> Result<Scene<'a>> {
+        let scene = session.scene(&RenderSettings { method, ..self.settings }, lights)?;
+        scene.check_work(self.size.0, self.size.1).context("this render cannot be done as asked")?;
+        Ok(scene)
     }
 
     fn projection(&self, default_fov: f64) -> Projection {
@@ -436,41 +428,7 @@ impl Job {
     }
 }
 
-/// A classified volume and, for `old` and `new`, its coding array.
-pub struct Prepared {
-    /// The volume as classified: the input, or its denoised copy with `--denoise`.
-    pub volume: Option<Volume>,
-    /// The classified volume.
-    pub opacity: voxray_core::transfer::OpacityVolume,
-    /// The coding array (`None` for `reference`).
-    pub coding: Option<Coding>,
-    /// Classification time, ms.
-    pub classify_ms: f64,
-    /// Coding time (distance transforms and EDC, or reading the cache), ms.
-    pub encode_ms: f64,
-    /// Whether the coding came from the cache.
-    pub cached: bool,
-    /// Noise-filter time, ms (0 without `--denoise`).
-    pub filter_ms: f64,
-}
-
-impl Prepared {
-    /// The volume that was classified: the denoised copy if there is one, else `input`.
-    pub fn classified<'a>(&'a self, input: &'a Volume) -> &'a Volume {
-        self.volume.as_ref().unwrap_or(input)
-    }
-}
-
 impl Job {
-    /// The encoder a method needs: coherence distances only for `new`.
-    pub fn encoder_for(&self, method: Method) -> Option<Encoder> {
-        match method {
-            Method::Reference => None,
-            Method::Old => Some(Encoder::None),
-            Method::New => Some(self.encoder),
-        }
-    }
-
     /// The noise filter asked for, if any, with its defaults resolved against the data.
     pub fn diffusion(&self, volume: &Volume) -> Option<voxray_core::filter::Diffusion> {
         (self.args.denoise > 0).then(|| {
@@ -483,61 +441,18 @@ impl Job {
         })
     }
 
-    /// Filters (if asked), classifies, and builds the coding array the job's method needs.
-    pub fn prepare(&self, volume: &Volume) -> Result<Prepared> {
-        let t = std::time::Instant::now();
-        let filtered = match self.diffusion(volume) {
-            Some(d) => Some(voxray_core::filter::diffuse(volume, &d).context("--denoise")?),
-            None => None,
-        };
-        let filter_ms = t.elapsed().as_secs_f64() * 1e3;
-        let t = std::time::Instant::now();
-        let opacity = voxray_core::transfer::classify(filtered.as_ref().unwrap_or(volume), &self.tf);
-        let classify_ms = t.elapsed().as_secs_f64() * 1e3;
-        let mut prep =
-            Prepared { volume: filtered, opacity, coding: None, classify_ms, encode_ms: 0.0, cached: false, filter_ms };
-        (prep.coding, prep.cached, prep.encode_ms) =
-            self.code(prep.classified(volume), &prep.opacity, self.settings.method);
-        Ok(prep)
-    }
-
-    /// The coding array `method` needs for a classified volume (`volume` is the one classified),
-    /// from the cache when it holds an intact one for this data, transfer function, encoder and
-    /// bound; otherwise built and written back silently. Returns (coding, cached, ms).
-    pub fn code(
-        &self,
-        volume: &Volume,
-        opacity: &voxray_core::transfer::OpacityVolume,
-        method: Method,
-    ) -> (Option<Coding>, bool, f64) {
-        let Some(e) = self.encoder_for(method) else { return (None, false, 0.0) };
-        let t = std::time::Instant::now();
-        let mut cached = false;
-        let coding = if self.args.no_cache {
-            Coding::build(opacity, e, self.edc_bound)
-        } else {
-            let key = voxray_io::cache::Key::new(volume, &self.tf, e, self.edc_bound);
-            let path = voxray_io::cache::path_in(&self.cache_dir(), &key);
-            match voxray_io::cache::load(&path, &key, volume.dims()) {
-                Ok(c) => {
-                    cached = true;
-                    c
-                }
-                Err(_) => {
-                    let c = Coding::build(opacity, e, self.edc_bound);
-                    if let Err(err) = voxray_io::cache::save(&path, &key, &c) {
-                        note!("voxray: warning: cannot write the encoding cache {}: {err}", path.display());
-                    }
-                    c
-                }
-            }
-        };
-        (Some(coding), cached, t.elapsed().as_secs_f64() * 1e3)
-    }
-
     /// The encoding cache directory.
     pub fn cache_dir(&self) -> PathBuf {
         self.args.cache_dir.clone().unwrap_or_else(voxray_io::cache::default_dir)
+    }
+}
+
+/// The session's errors, with the options that fix the one the command line can: a volume over
+/// the memory budget.
+pub fn budget_hint(e: voxray::Error) -> anyhow::Error {
+    match e {
+        voxray::Error::TooLarge { .. } => anyhow::anyhow!("{e}; raise --max-memory or --resample to fewer voxels"),
+        e => e.into(),
     }
 }
 

@@ -27,7 +27,7 @@
 
 mod session;
 
-pub use session::{Cancel, Error, Preparation, Session};
+pub use session::{Cancel, DEFAULT_BOUND, Error, Preparation, Session};
 pub use voxray_core as core;
 pub use voxray_core::raycast::Frame;
 pub use voxray_io as io;
