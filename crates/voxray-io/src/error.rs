@@ -125,7 +125,7 @@ pub enum ReadError {
         source: VolumeError,
     },
     /// The format could not be told from the name or the contents.
-    #[error("{}: unknown volume format; expected .nii, .nii.gz, .hdr/.img, .nrrd, .nhdr, .mha, .mhd, .vti, a DICOM directory, or a raw file with --raw-dims and --raw-type", .path.display())]
+    #[error("{}: unknown volume format; expected .nii, .nii.gz, .hdr/.img, .nrrd, .nhdr, .mha, .mhd, .vti, a DICOM directory, or raw voxels with their dims and type given", .path.display())]
     UnknownFormat {
         /// The file.
         path: PathBuf,

@@ -108,7 +108,11 @@ pub fn read_text(path: &Path, max: u64, opts: &ReadOptions) -> Result<String, Re
 ///
 /// A single `.dcm` file loads the series in its directory.
 pub fn load(path: &Path, opts: &ReadOptions) -> Result<(Volume, Format), ReadError> {
-    let format = Format::from_path(path).ok_or_else(|| ReadError::UnknownFormat { path: path.to_path_buf() })?;
+    let Some(format) = Format::from_path(path) else {
+        // A path that is not there says so, whatever its name.
+        std::fs::metadata(path).map_err(|e| ReadError::io(path, e))?;
+        return Err(ReadError::UnknownFormat { path: path.to_path_buf() });
+    };
     let volume = match format {
         Format::Nifti => nifti::read(path, opts)?,
         Format::Nrrd => nrrd::read(path, opts)?,
