@@ -79,12 +79,12 @@ pub struct RenderSettings {
     /// Fig. 4.27's rule): 4 by default, which at the half-voxel step is SPEC §6's `d ≥ 2` voxels.
     /// A segment spares the evaluation of the samples inside it for a code read and a segment's
     /// planning and compositing, which cost about three evaluations in the SIMD lanes, so segments
-    /// of two or three samples cost more than they save (bench/README.md has the figures).
+    /// of two or three samples cost more than they save.
     #[serde(default = "default_shortest_segment")]
     pub shortest_segment: u32,
 }
 
-/// The minimum run where rays are cast in packets (bench/README.md, "Fifteenth session"): a lane
+/// The minimum run where rays are cast in packets: a lane
 /// reads its next code a round ahead, so a run of one sample costs a packet no wait, and the
 /// samples a longer run takes in empty cells after a speck of material each cost a lane's round.
 pub const PACKET_DENSE_RUN: u32 = 1;
