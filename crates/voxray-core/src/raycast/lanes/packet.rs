@@ -14,6 +14,7 @@ use super::{
     evaluate_points, leap_samples, mean_or_lit, weigh_lanes,
 };
 use crate::accel::intervals::FIXED;
+use crate::accel::{MAX_DISTANCE, NON_EMPTY};
 use crate::raycast::Stats;
 
 /// Most rays a packet holds: two AVX-512 vectors.
@@ -352,7 +353,7 @@ pub(crate) unsafe fn cast_lanes<L: Lanes>(
 
 /// `Walker::interval` at `run_end` in the lanes of `fetch`, from the codes `c` of the cells there
 /// (at the clamped positions `p`, in cells `cell`): an empty voxel at distance ≥ 1 (codes 1 ..=
-/// 127) is a leap (`Walker::leap`, as `leap_lanes` takes it), which moves the lane on; with
+/// `MAX_DISTANCE`) is a leap (`Walker::leap`, as `leap_lanes` takes it), which moves the lane on; with
 /// `shortest` (method `new`) a coherent segment of at least that many samples, which the caller
 /// plans; anything else is a dense run from there.
 ///
@@ -384,8 +385,9 @@ unsafe fn interval<L: Lanes>(
     let leapt = L::iadd(run_end, L::iadd(j, ione));
     // A dense run: `((d − 1)·per_voxel − margin) >> FIXED` more samples where the voxel is
     // non-empty at distance ≥ 1, at least the minimum run, trimmed at the last sample.
-    let dn = L::iand(c, L::isplat(127));
-    let long = L::and(L::ilt(L::isplat(127), c), L::ilt(izero, dn));
+    // The distance bits, and whether the voxel is non-empty (c ≥ NON_EMPTY) at distance ≥ 1.
+    let dn = L::iand(c, L::isplat(i32::from(MAX_DISTANCE)));
+    let long = L::and(L::ilt(L::isplat(i32::from(NON_EMPTY) - 1), c), L::ilt(izero, dn));
     let per_voxel = L::iload(&st.per_voxel, 0);
     let left = L::isub(k1, run_end);
     let (jr, coherent, n) = if shortest > 0 {
