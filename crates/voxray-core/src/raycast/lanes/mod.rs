@@ -909,10 +909,11 @@ unsafe fn code_bytes<L: Lanes>(codes: &[u8], i: L::I, m: L::M) -> L::I {
     L::iand(unsafe { L::gather_bytes(codes, i, m) }, L::isplat(0xff))
 }
 
-/// The lanes whose codes `c` are an empty voxel's distance (1 ..= 127): those a walk leaps from.
+/// The lanes whose codes `c` are an empty voxel's distance (1 ..= `MAX_DISTANCE`): those a walk
+/// leaps from.
 #[inline(always)]
 pub(crate) fn empty_codes<L: Lanes>(c: L::I) -> L::M {
-    L::and(L::ilt(L::isplat(0), c), L::ilt(c, L::isplat(128)))
+    L::and(L::ilt(L::isplat(0), c), L::ilt(c, L::isplat(i32::from(crate::accel::NON_EMPTY))))
 }
 
 /// `Walker::leap` in the lanes: how many samples after the one at the clamped position `p` (in
