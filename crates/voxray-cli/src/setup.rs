@@ -139,7 +139,9 @@ fn load_raw_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<(Volum
         bail!("--raw-type, --raw-series and --raw-spacing describe raw input and need --raw-dims");
     }
     let (volume, format) = voxray_io::load(&path, &opts).map_err(|e| match e {
-        voxray_io::ReadError::UnknownFormat { .. } => anyhow::anyhow!("{e} (for raw voxels: --raw-dims and --raw-type)"),
+        voxray_io::ReadError::UnknownFormat { .. } => {
+            anyhow::anyhow!("{e} (for raw voxels: --raw-dims and --raw-type)")
+        }
         e => e.into(),
     })?;
     Ok((volume, format.name(), label, false))

@@ -37,7 +37,7 @@ impl Key {
             h.update(&(d as u64).to_le_bytes());
         }
         h.update(volume.scalar_type().name().as_bytes());
-        h.update(&crate::common::encode_scalars(volume.scalars(), crate::Endian::Little));
+        hash_voxels(&mut h, volume.scalars());
         h.update(&volume.scaling().slope.to_le_bytes());
         h.update(&volume.scaling().intercept.to_le_bytes());
         h.update(tf.to_json().as_bytes());
@@ -49,6 +49,37 @@ impl Key {
     /// Hex form, used as the file name in a cache directory.
     pub fn hex(&self) -> String {
         self.0.iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+/// Feeds the voxels to `h` as little-endian bytes, a chunk at a time: the same bytes as
+/// `encode_scalars(…, Little)` whole, without a copy of the volume.
+fn hash_voxels(h: &mut blake3::Hasher, scalars: &voxray_core::Scalars) {
+    use voxray_core::Scalars;
+    const CHUNK: usize = 1 << 16;
+    let mut bytes = Vec::new();
+    macro_rules! feed {
+        ($v:expr) => {
+            for c in $v.chunks(CHUNK) {
+                bytes.clear();
+                bytes.extend(c.iter().flat_map(|x| x.to_le_bytes()));
+                h.update(&bytes);
+            }
+        };
+    }
+    match scalars {
+        Scalars::U8(v) => {
+            h.update(v);
+        }
+        Scalars::I8(v) => feed!(v),
+        Scalars::U16(v) => feed!(v),
+        Scalars::I16(v) => feed!(v),
+        Scalars::U32(v) => feed!(v),
+        Scalars::I32(v) => feed!(v),
+        Scalars::U64(v) => feed!(v),
+        Scalars::I64(v) => feed!(v),
+        Scalars::F32(v) => feed!(v),
+        Scalars::F64(v) => feed!(v),
     }
 }
 
@@ -250,6 +281,21 @@ mod tests {
         assert_eq!(load(&p, &k, v.dims()), Err(Miss::Truncated));
         std::fs::write(&p, &good[..20]).unwrap();
         assert_eq!(load(&p, &k, v.dims()), Err(Miss::Truncated));
+    }
+
+    #[test]
+    fn the_key_hashes_the_voxels_as_their_little_endian_bytes() {
+        // The chunked hash feeds the hasher exactly what encoding the volume whole would.
+        for s in [
+            voxray_core::Scalars::U16((0..200_000u32).map(|i| (i * 7) as u16).collect()),
+            voxray_core::Scalars::F32((0..70_000).map(|i| i as f32 * 0.5).collect()),
+            voxray_core::Scalars::I8((0..1000).map(|i| ((i % 200) as i16 - 100) as i8).collect()),
+        ] {
+            let mut chunked = blake3::Hasher::new();
+            hash_voxels(&mut chunked, &s);
+            let whole = blake3::hash(&crate::common::encode_scalars(&s, crate::Endian::Little));
+            assert_eq!(chunked.finalize(), whole);
+        }
     }
 
     #[test]
