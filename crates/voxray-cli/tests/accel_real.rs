@@ -41,8 +41,8 @@ fn classified(file: &str, [lth, hth, high_op]: [f64; 3]) -> Option<(Volume, Opac
 /// The tests' scene of `o`: one directional light, default material, `settings`.
 fn scene<'a>(volume: &Volume, o: &'a OpacityVolume, coding: &'a Coding, settings: RenderSettings) -> Scene<'a> {
     let light = Light::Directional { towards: orbit_direction(60.0, 50.0).to_array(), color: [1.0; 3] };
-    Scene::new(o, &volume.geometry(), &Placement::default(), &[light], &Material::default(), settings)
-        .with_coding(coding)
+    Scene::new(o, Some(coding), &volume.geometry(), &Placement::default(), &[light], &Material::default(), settings)
+        .unwrap()
 }
 
 /// The tests' camera: the standard orbit view, perspective.

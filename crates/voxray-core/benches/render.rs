@@ -17,8 +17,16 @@ fn benches(c: &mut Criterion) {
 
     let o = transfer::classify(&v, &tf);
     let light = Light::Directional { towards: orbit_direction(60.0, 50.0).to_array(), color: [1.0; 3] };
-    let scene =
-        Scene::new(&o, &v.geometry(), &Placement::default(), &[light], &Material::default(), RenderSettings::default());
+    let scene = Scene::new(
+        &o,
+        None,
+        &v.geometry(),
+        &Placement::default(),
+        &[light],
+        &Material::default(),
+        RenderSettings::default(),
+    )
+    .unwrap();
     let cam =
         Camera::orbit(scene.center(), scene.radius(), 30.0, 20.0, 1.5, Projection::Perspective { fov_y_deg: 30.0 });
     let mut g = c.benchmark_group("reference render");

@@ -33,7 +33,8 @@ fn random_volume(dims: [usize; 3], cells: &[u16]) -> OpacityVolume {
 
 fn scene<'a>(o: &'a OpacityVolume, coding: &'a Coding, settings: RenderSettings) -> Scene<'a> {
     let v = Volume::from_scalars(o.dims(), voxray_core::Scalars::U8(vec![0; o.opacity().len()])).unwrap();
-    Scene::new(o, &v.geometry(), &Placement::default(), &[light()], &Material::default(), settings).with_coding(coding)
+    Scene::new(o, Some(coding), &v.geometry(), &Placement::default(), &[light()], &Material::default(), settings)
+        .unwrap()
 }
 
 fn settings(method: Method, early_termination: f64) -> RenderSettings {

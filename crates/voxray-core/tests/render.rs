@@ -28,7 +28,7 @@ fn slab_pixel(projection: Projection, alpha_q: u16, settings: RenderSettings) ->
     let opacity =
         OpacityVolume::from_parts(dims, vec![alpha_q; 33 * 25], VoxelColor::ByOpacity { semi: color, opaque: color });
     let material = Material { ambient: 1.0, diffuse: 0.0, specular: 0.0, shininess: 1.0 };
-    let scene = Scene::new(&opacity, &geometry(dims), &Placement::default(), &[], &material, settings);
+    let scene = Scene::new(&opacity, None, &geometry(dims), &Placement::default(), &[], &material, settings).unwrap();
     // The eye sits a quarter step off the sample grid so no sample falls on the box faces.
     let cam = Camera {
         eye: DVec3::new(-10.25, 2.0, 2.0),
@@ -92,12 +92,14 @@ fn sphere_silhouette_lands_where_geometry_says() {
     let radius = 20.0 + 0.5 - 105.0 / 255.0;
     let scene = Scene::new(
         &o,
+        None,
         &v.geometry(),
         &Placement::default(),
         &[light_for(0.0, 0.0)],
         &Material::default(),
         RenderSettings::default(),
-    );
+    )
+    .unwrap();
     let c = scene.center();
     let size = 128;
 
@@ -161,12 +163,14 @@ fn orbit_frame_tf(v: &Volume, tf: &TransferFunction, az: f64, el: f64, size: usi
     let o = classify(v, tf);
     let scene = Scene::new(
         &o,
+        None,
         &v.geometry(),
         &Placement::default(),
         &[light_for(az, el)],
         &Material::default(),
         RenderSettings::default(),
-    );
+    )
+    .unwrap();
     // Both volumes must be seen from the same camera: orbit the world centre at a fixed distance.
     let cam = Camera::orbit(scene.center(), 40.0, az, el, 1.0, Projection::Perspective { fov_y_deg: 30.0 });
     render(&scene, &cam, size, size)
@@ -237,12 +241,14 @@ fn image_is_identical_for_any_thread_count() {
     let o = classify(&v, &phantom::default_transfer());
     let scene = Scene::new(
         &o,
+        None,
         &v.geometry(),
         &Placement::default(),
         &[light_for(30.0, 20.0)],
         &Material::default(),
         RenderSettings::default(),
-    );
+    )
+    .unwrap();
     let cam =
         Camera::orbit(scene.center(), scene.radius(), 30.0, 20.0, 1.5, Projection::Perspective { fov_y_deg: 30.0 });
     let frames: Vec<Frame> = [1, 2, 3]
@@ -265,12 +271,14 @@ fn placing_the_volume_in_the_scene_moves_what_the_camera_sees() {
     let frame = |placement: &Placement, az: f64| {
         let scene = Scene::new(
             &o,
+            None,
             &v.geometry(),
             placement,
             &[light_for(az, 20.0)],
             &Material::default(),
             RenderSettings::default(),
-        );
+        )
+        .unwrap();
         let cam = Camera::orbit(scene.center(), 40.0, az, 20.0, 1.0, Projection::Perspective { fov_y_deg: 30.0 });
         render(&scene, &cam, 64, 64).image
     };
@@ -280,11 +288,48 @@ fn placing_the_volume_in_the_scene_moves_what_the_camera_sees() {
     assert!(max < 2e-3, "rotation: max difference {max}");
     // Scaling by 2 about the centre doubles the silhouette; translating moves the centre.
     let big = Placement { scale: 2.0, ..Placement::default() };
-    let scene = Scene::new(&o, &v.geometry(), &big, &[], &Material::default(), RenderSettings::default());
-    let plain =
-        Scene::new(&o, &v.geometry(), &Placement::default(), &[], &Material::default(), RenderSettings::default());
+    let scene =
+        Scene::new(&o, None, &v.geometry(), &big, &[], &Material::default(), RenderSettings::default()).unwrap();
+    let plain = Scene::new(
+        &o,
+        None,
+        &v.geometry(),
+        &Placement::default(),
+        &[],
+        &Material::default(),
+        RenderSettings::default(),
+    )
+    .unwrap();
     assert!((scene.radius() - 2.0 * plain.radius()).abs() < 1e-9);
     let moved = Placement { translate: [5.0, -3.0, 1.0], ..Placement::default() };
-    let scene = Scene::new(&o, &v.geometry(), &moved, &[], &Material::default(), RenderSettings::default());
+    let scene =
+        Scene::new(&o, None, &v.geometry(), &moved, &[], &Material::default(), RenderSettings::default()).unwrap();
     assert!((scene.center() - plain.center() - DVec3::new(5.0, -3.0, 1.0)).length() < 1e-9);
+}
+
+#[test]
+fn scenes_whose_parts_disagree_are_errors_not_panics() {
+    use voxray_core::accel::{Coding, Encoder};
+    use voxray_core::raycast::{Method, RenderError};
+    let v = phantom::shepp_logan(8);
+    let o = classify(&v, &phantom::default_transfer());
+    let other = phantom::shepp_logan(9);
+    let (place, mat) = (Placement::default(), Material::default());
+    // A geometry of other dims (once an assert in Scene::new).
+    let e = Scene::new(&o, None, &other.geometry(), &place, &[], &mat, RenderSettings::default());
+    assert!(matches!(e, Err(RenderError::Mismatch { what: "the geometry", .. })), "{:?}", e.err());
+    // A coding of other dims (once an assert in Scene::with_coding).
+    let wrong = Coding::build(&classify(&other, &phantom::default_transfer()), Encoder::None, 0.015);
+    let old = RenderSettings { method: Method::Old, ..RenderSettings::default() };
+    let e = Scene::new(&o, Some(&wrong), &v.geometry(), &place, &[], &mat, old);
+    assert!(matches!(e, Err(RenderError::Mismatch { what: "the coding array", .. })), "{:?}", e.err());
+    // Method old or new without a coding (once an assert in Kernel::new, at render time).
+    for method in [Method::Old, Method::New] {
+        let s = RenderSettings { method, ..RenderSettings::default() };
+        let e = Scene::new(&o, None, &v.geometry(), &place, &[], &mat, s);
+        assert!(matches!(e, Err(RenderError::Unprepared(_))), "{method:?}: {:?}", e.err());
+    }
+    // Settings out of range.
+    let s = RenderSettings { step: 0.0, ..RenderSettings::default() };
+    assert!(matches!(Scene::new(&o, None, &v.geometry(), &place, &[], &mat, s), Err(RenderError::OutOfRange { .. })));
 }

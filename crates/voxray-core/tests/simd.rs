@@ -48,13 +48,14 @@ impl Case {
         let material = Material { shininess: self.shininess, ..Material::default() };
         let scene = Scene::new(
             &self.opacity,
+            Some(&self.coding),
             &v.geometry(),
             &Placement::default(),
             &lights(self.point_light),
             &material,
             settings,
         )
-        .with_coding(&self.coding);
+        .unwrap();
         let p = if perspective {
             Projection::Perspective { fov_y_deg: 35.0 }
         } else {
@@ -179,13 +180,14 @@ fn the_kernel_takes_the_path_it_is_given() {
         let settings = RenderSettings { simd, method: Method::Old, ..RenderSettings::default() };
         let scene = Scene::new(
             &case.opacity,
+            Some(&case.coding),
             &v.geometry(),
             &Placement::default(),
             &lights(false),
             &Material::default(),
             settings,
         )
-        .with_coding(&case.coding);
+        .unwrap();
         let k = Kernel::new(&scene);
         if simd.available() {
             assert_eq!(k.simd(), simd);
@@ -198,12 +200,14 @@ fn the_kernel_takes_the_path_it_is_given() {
     let frac = Material { shininess: 20.5, ..Material::default() };
     let scene = Scene::new(
         &case.opacity,
+        None,
         &v.geometry(),
         &Placement::default(),
         &lights(false),
         &frac,
         RenderSettings::default(),
-    );
+    )
+    .unwrap();
     assert_eq!(Kernel::new(&scene).simd(), Simd::Scalar);
 }
 

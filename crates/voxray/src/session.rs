@@ -342,18 +342,15 @@ impl Session {
             },
             (None, _) => return Err(Error::Render(unprepared(settings.method))),
         };
-        let scene = Scene::new(
+        Ok(Scene::new(
             opacity,
+            coding,
             &self.classified_volume().geometry(),
             &self.placement,
             lights,
             &self.material,
             *settings,
-        );
-        Ok(match coding {
-            Some(c) => scene.with_coding(c),
-            None => scene,
-        })
+        )?)
     }
 
     /// Renders a `size` (width, height) frame seen by `camera`: prepares what the method needs,

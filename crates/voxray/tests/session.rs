@@ -37,16 +37,14 @@ fn a_session_renders_what_the_kernel_renders() {
         let coding = s.encoder_for(method).map(|e| voxray::core::accel::Coding::build(&o, e, 0.015));
         let scene = raycast::Scene::new(
             &o,
+            coding.as_ref(),
             &v.geometry(),
             &Placement::default(),
             s.lights(),
             &Default::default(),
             settings(method),
-        );
-        let scene = match &coding {
-            Some(c) => scene.with_coding(c),
-            None => scene,
-        };
+        )
+        .unwrap();
         assert_eq!(bytes(&frame), bytes(&raycast::render(&scene, &cam, 48, 40)), "{method:?}");
     }
 }

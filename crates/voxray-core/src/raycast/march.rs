@@ -509,7 +509,7 @@ impl<'a> Kernel<'a> {
         let codes = scene.coding.map(|c| c.bricked());
         assert!(
             codes.is_some() || s.method == Method::Reference,
-            "method {} needs a coding array: Scene::with_coding",
+            "method {} needs a coding array (Scene::new checks it)",
             s.method.name()
         );
         // The lanes where the CPU and the scene allow them; the scalar path otherwise.
@@ -1834,7 +1834,7 @@ mod tests {
         for rotated in [false, true] {
             let place = if rotated { placement } else { Placement::default() };
             let settings = super::super::RenderSettings { simd: Simd::Avx512, ..Default::default() };
-            let scene = Scene::new(&o, &geometry, &place, &[], &Material::default(), settings);
+            let scene = Scene::new(&o, None, &geometry, &place, &[], &Material::default(), settings).unwrap();
             let k = Kernel::new(&scene);
             let c = scene.center();
             let r = scene.radius();
@@ -1912,7 +1912,9 @@ mod tests {
                 continue;
             }
             let settings = super::super::RenderSettings { simd, ..Default::default() };
-            let scene = Scene::new(&o, &v.geometry(), &Placement::default(), &lights, &Material::default(), settings);
+            let scene =
+                Scene::new(&o, None, &v.geometry(), &Placement::default(), &lights, &Material::default(), settings)
+                    .unwrap();
             let k = Kernel::new(&scene);
             assert_eq!(k.simd(), simd);
             let mut unit = || Vec3::new(rnd() as f32, rnd() as f32, rnd() as f32) / u32::MAX as f32;

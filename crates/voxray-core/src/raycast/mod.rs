@@ -173,9 +173,20 @@ pub enum RenderError {
         /// The largest value allowed.
         hi: f64,
     },
-    /// A scene asked for before what its method walks (the classification, the coding) was made.
-    #[error("method {0} needs its classification and coding prepared before its scene is made")]
+    /// A scene of method `old` or `new` without the coding it walks (or, in a session, asked for
+    /// before its classification and coding were prepared).
+    #[error("method {0} walks a coding array: prepare one (Coding::build) and give it to the scene")]
     Unprepared(&'static str),
+    /// The parts of a scene disagree on the volume's dims.
+    #[error("{what} is for {dims:?} voxels but the opacity volume has {opacity:?}")]
+    Mismatch {
+        /// The part that disagrees.
+        what: &'static str,
+        /// Its dims.
+        dims: [usize; 3],
+        /// The opacity volume's.
+        opacity: [usize; 3],
+    },
     /// The volume's box has no extent: a single voxel, nothing for a ray to cross.
     #[error("the volume is a single voxel ({0}×{1}×{2}); a render needs at least two voxels along some axis")]
     Degenerate(usize, usize, usize),
@@ -424,16 +435,38 @@ pub struct Scene<'a> {
 
 impl<'a> Scene<'a> {
     /// Prepares a scene. `geometry` places `opacity`'s voxels in the world; `placement` places the
-    /// world in the scene.
+    /// world in the scene; `coding` is the coding array methods `old` and `new` walk (the
+    /// reference takes none).
+    ///
+    /// Fails where the parts do not fit together — the geometry, the opacity volume and the
+    /// coding of different dims, method `old` or `new` without a coding — or the settings are out
+    /// of range ([`RenderSettings::validate`]).
     pub fn new(
         opacity: &'a OpacityVolume,
+        coding: Option<&'a Coding>,
         geometry: &Geometry,
         placement: &Placement,
         lights: &[Light],
         material: &Material,
         settings: RenderSettings,
-    ) -> Scene<'a> {
-        assert_eq!(opacity.dims(), geometry.dims, "opacity volume and geometry disagree on dims");
+    ) -> Result<Scene<'a>, RenderError> {
+        settings.validate()?;
+        if opacity.dims() != geometry.dims {
+            return Err(RenderError::Mismatch { what: "the geometry", dims: geometry.dims, opacity: opacity.dims() });
+        }
+        match coding {
+            Some(c) if c.dims() != opacity.dims() => {
+                return Err(RenderError::Mismatch {
+                    what: "the coding array",
+                    dims: c.dims(),
+                    opacity: opacity.dims(),
+                });
+            }
+            None if settings.method != Method::Reference => {
+                return Err(RenderError::Unprepared(settings.method.name()));
+            }
+            _ => {}
+        }
         let placed = BoxInScene::new(geometry, placement);
         let radius_in_scene = placed.radius();
         let BoxInScene { scene_from_index, scene_offset_of_index, center_in_scene, corners } = placed;
@@ -441,9 +474,9 @@ impl<'a> Scene<'a> {
         let index_from_scene = scene_from_index.inverse();
         let offset = -(index_from_scene * scene_offset_of_index);
         let m = index_from_scene.as_mat3();
-        Scene {
+        Ok(Scene {
             opacity,
-            coding: None,
+            coding,
             index_from_scene: (index_from_scene, offset),
             gradient_to_scene: m.transpose(),
             voxel_length: geometry.voxel_length() * placement.scale.abs(),
@@ -453,14 +486,7 @@ impl<'a> Scene<'a> {
             scene_from_index: (scene_from_index, scene_offset_of_index),
             shader: Shader::new(lights, material, center_in_scene),
             settings,
-        }
-    }
-
-    /// Attaches the coding array that methods `old` and `new` walk. Panics if its dims differ.
-    pub fn with_coding(mut self, coding: &'a Coding) -> Scene<'a> {
-        assert_eq!(coding.dims(), self.opacity.dims(), "coding array and opacity volume disagree on dims");
-        self.coding = Some(coding);
-        self
+        })
     }
 
     /// Centre of the volume's box in the scene.
@@ -916,8 +942,16 @@ mod tests {
             crate::transfer::VoxelColor::ByOpacity { semi: [1.0; 3], opaque: [1.0; 3] },
         );
         let v = crate::Volume::from_scalars(dims, crate::Scalars::U8(vec![0; 9 * 6 * 13])).unwrap();
-        let scene =
-            Scene::new(&o, &v.geometry(), &Placement::default(), &[], &Material::default(), RenderSettings::default());
+        let scene = Scene::new(
+            &o,
+            None,
+            &v.geometry(),
+            &Placement::default(),
+            &[],
+            &Material::default(),
+            RenderSettings::default(),
+        )
+        .unwrap();
         let kernel = march::Kernel::new(&scene);
         let (w, h) = (161, 127);
         let (mut culled, mut kept, mut missed_inside) = (0, 0, 0);
@@ -971,7 +1005,9 @@ mod tests {
         for simd in [Simd::Scalar, Simd::Avx2, Simd::Avx512] {
             let settings =
                 RenderSettings { method: Method::Reference, early_termination: 1.0, simd, ..Default::default() };
-            let scene = Scene::new(&o, &v.geometry(), &Placement::default(), &lights, &Material::default(), settings);
+            let scene =
+                Scene::new(&o, None, &v.geometry(), &Placement::default(), &lights, &Material::default(), settings)
+                    .unwrap();
             let cam = Camera::orbit(
                 scene.center(),
                 scene.radius(),
