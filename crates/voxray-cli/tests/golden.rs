@@ -31,7 +31,7 @@ fn render_phantom() -> Image {
         &Placement::default(),
         &[light],
         &Material::default(),
-        RenderSettings::default(),
+        RenderSettings::reference(),
     )
     .unwrap();
     let cam =

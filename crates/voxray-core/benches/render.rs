@@ -24,7 +24,7 @@ fn benches(c: &mut Criterion) {
         &Placement::default(),
         &[light],
         &Material::default(),
-        RenderSettings::default(),
+        RenderSettings::reference(),
     )
     .unwrap();
     let cam =

@@ -8,7 +8,7 @@
 //! let opacity = transfer::classify(&volume, &phantom::default_transfer());
 //! let light = Light::Directional { towards: [1.0, 1.0, 1.0], color: [1.0; 3] };
 //! let scene = raycast::Scene::new(&opacity, None, &volume.geometry(), &Placement::default(), &[light],
-//!     &Material::default(), raycast::RenderSettings::default()).unwrap();
+//!     &Material::default(), raycast::RenderSettings::reference()).unwrap();
 //! let camera = Camera::orbit(scene.center(), scene.radius(), 30.0, 20.0, 1.0,
 //!     Projection::Perspective { fov_y_deg: 30.0 });
 //! let frame = raycast::render(&scene, &camera, 64, 64);

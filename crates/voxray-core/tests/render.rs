@@ -49,7 +49,7 @@ fn constant_slab_gives_the_closed_form_for_both_projections() {
     let n = 64;
     let corrected = 1.0 - (1.0 - alpha).sqrt();
     let expect = 1.0 - (1.0 - corrected).powi(n);
-    let settings = RenderSettings { early_termination: 1.0, ..RenderSettings::default() };
+    let settings = RenderSettings { early_termination: 1.0, ..RenderSettings::reference() };
     for projection in [Projection::Orthographic { height: 1.0 }, Projection::Perspective { fov_y_deg: 30.0 }] {
         let p = slab_pixel(projection, q, settings);
         assert!((p[3] as f64 - expect).abs() < 1e-5, "{projection:?}: alpha {} expected {expect}", p[3]);
@@ -62,7 +62,7 @@ fn constant_slab_gives_the_closed_form_for_both_projections() {
 
 #[test]
 fn early_termination_stops_at_the_threshold() {
-    let settings = RenderSettings { early_termination: 0.5, ..RenderSettings::default() };
+    let settings = RenderSettings { early_termination: 0.5, ..RenderSettings::reference() };
     let p = slab_pixel(Projection::Orthographic { height: 1.0 }, 9000, settings);
     let alpha = 9000.0 / OPACITY_ONE as f64;
     let corrected = 1.0 - (1.0 - alpha).sqrt();
@@ -97,7 +97,7 @@ fn sphere_silhouette_lands_where_geometry_says() {
         &Placement::default(),
         &[light_for(0.0, 0.0)],
         &Material::default(),
-        RenderSettings::default(),
+        RenderSettings::reference(),
     )
     .unwrap();
     let c = scene.center();
@@ -168,7 +168,7 @@ fn orbit_frame_tf(v: &Volume, tf: &TransferFunction, az: f64, el: f64, size: usi
         &Placement::default(),
         &[light_for(az, el)],
         &Material::default(),
-        RenderSettings::default(),
+        RenderSettings::reference(),
     )
     .unwrap();
     // Both volumes must be seen from the same camera: orbit the world centre at a fixed distance.
@@ -246,7 +246,7 @@ fn image_is_identical_for_any_thread_count() {
         &Placement::default(),
         &[light_for(30.0, 20.0)],
         &Material::default(),
-        RenderSettings::default(),
+        RenderSettings::reference(),
     )
     .unwrap();
     let cam =
@@ -276,7 +276,7 @@ fn placing_the_volume_in_the_scene_moves_what_the_camera_sees() {
             placement,
             &[light_for(az, 20.0)],
             &Material::default(),
-            RenderSettings::default(),
+            RenderSettings::reference(),
         )
         .unwrap();
         let cam = Camera::orbit(scene.center(), 40.0, az, 20.0, 1.0, Projection::Perspective { fov_y_deg: 30.0 });
@@ -289,7 +289,7 @@ fn placing_the_volume_in_the_scene_moves_what_the_camera_sees() {
     // Scaling by 2 about the centre doubles the silhouette; translating moves the centre.
     let big = Placement { scale: 2.0, ..Placement::default() };
     let scene =
-        Scene::new(&o, None, &v.geometry(), &big, &[], &Material::default(), RenderSettings::default()).unwrap();
+        Scene::new(&o, None, &v.geometry(), &big, &[], &Material::default(), RenderSettings::reference()).unwrap();
     let plain = Scene::new(
         &o,
         None,
@@ -297,13 +297,13 @@ fn placing_the_volume_in_the_scene_moves_what_the_camera_sees() {
         &Placement::default(),
         &[],
         &Material::default(),
-        RenderSettings::default(),
+        RenderSettings::reference(),
     )
     .unwrap();
     assert!((scene.radius() - 2.0 * plain.radius()).abs() < 1e-9);
     let moved = Placement { translate: [5.0, -3.0, 1.0], ..Placement::default() };
     let scene =
-        Scene::new(&o, None, &v.geometry(), &moved, &[], &Material::default(), RenderSettings::default()).unwrap();
+        Scene::new(&o, None, &v.geometry(), &moved, &[], &Material::default(), RenderSettings::reference()).unwrap();
     assert!((scene.center() - plain.center() - DVec3::new(5.0, -3.0, 1.0)).length() < 1e-9);
 }
 
@@ -316,20 +316,20 @@ fn scenes_whose_parts_disagree_are_errors_not_panics() {
     let other = phantom::shepp_logan(9);
     let (place, mat) = (Placement::default(), Material::default());
     // A geometry of other dims (once an assert in Scene::new).
-    let e = Scene::new(&o, None, &other.geometry(), &place, &[], &mat, RenderSettings::default());
+    let e = Scene::new(&o, None, &other.geometry(), &place, &[], &mat, RenderSettings::reference());
     assert!(matches!(e, Err(RenderError::Mismatch { what: "the geometry", .. })), "{:?}", e.err());
     // A coding of other dims (once an assert in Scene::with_coding).
     let wrong = Coding::build(&classify(&other, &phantom::default_transfer()), Encoder::None, 0.015);
-    let old = RenderSettings { method: Method::Old, ..RenderSettings::default() };
+    let old = RenderSettings { method: Method::Old, ..RenderSettings::reference() };
     let e = Scene::new(&o, Some(&wrong), &v.geometry(), &place, &[], &mat, old);
     assert!(matches!(e, Err(RenderError::Mismatch { what: "the coding array", .. })), "{:?}", e.err());
     // Method old or new without a coding (once an assert in Kernel::new, at render time).
     for method in [Method::Old, Method::New] {
-        let s = RenderSettings { method, ..RenderSettings::default() };
+        let s = RenderSettings { method, ..RenderSettings::reference() };
         let e = Scene::new(&o, None, &v.geometry(), &place, &[], &mat, s);
         assert!(matches!(e, Err(RenderError::Unprepared(_))), "{method:?}: {:?}", e.err());
     }
     // Settings out of range.
-    let s = RenderSettings { step: 0.0, ..RenderSettings::default() };
+    let s = RenderSettings { step: 0.0, ..RenderSettings::reference() };
     assert!(matches!(Scene::new(&o, None, &v.geometry(), &place, &[], &mat, s), Err(RenderError::OutOfRange { .. })));
 }

@@ -205,7 +205,7 @@ fn the_kernel_takes_the_path_it_is_given() {
         &Placement::default(),
         &lights(false),
         &frac,
-        RenderSettings::default(),
+        RenderSettings::reference(),
     )
     .unwrap();
     assert_eq!(Kernel::new(&scene).simd(), Simd::Scalar);

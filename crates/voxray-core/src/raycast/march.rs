@@ -1833,7 +1833,8 @@ mod tests {
         };
         for rotated in [false, true] {
             let place = if rotated { placement } else { Placement::default() };
-            let settings = super::super::RenderSettings { simd: Simd::Avx512, ..Default::default() };
+            let settings =
+                super::super::RenderSettings { simd: Simd::Avx512, ..super::super::RenderSettings::reference() };
             let scene = Scene::new(&o, None, &geometry, &place, &[], &Material::default(), settings).unwrap();
             let k = Kernel::new(&scene);
             let c = scene.center();
@@ -1911,7 +1912,7 @@ mod tests {
             if !simd.available() {
                 continue;
             }
-            let settings = super::super::RenderSettings { simd, ..Default::default() };
+            let settings = super::super::RenderSettings { simd, ..super::super::RenderSettings::reference() };
             let scene =
                 Scene::new(&o, None, &v.geometry(), &Placement::default(), &lights, &Material::default(), settings)
                     .unwrap();

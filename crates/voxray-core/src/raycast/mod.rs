@@ -288,7 +288,16 @@ pub fn validate_placement(placement: &Placement) -> Result<(), RenderError> {
     Ok(())
 }
 
+impl RenderSettings {
+    /// The defaults with method `reference`: every sample taken, no coding needed.
+    pub fn reference() -> RenderSettings {
+        RenderSettings { method: Method::Reference, ..RenderSettings::default() }
+    }
+}
+
 impl Default for RenderSettings {
+    /// The command line's defaults: method `new`, a half-voxel step, early termination at 0.95,
+    /// trilinear sampling, the widest SIMD path, packets, octant leaps and occupancy on.
     fn default() -> Self {
         RenderSettings {
             step: 0.5,
@@ -297,7 +306,7 @@ impl Default for RenderSettings {
             background: [0.0; 3],
             gray: false,
             interpolation: Interpolation::Trilinear,
-            method: Method::Reference,
+            method: Method::New,
             segments: SegmentMode::Loop,
             simd: Simd::Auto,
             dense_run: None,
@@ -949,7 +958,7 @@ mod tests {
             &Placement::default(),
             &[],
             &Material::default(),
-            RenderSettings::default(),
+            RenderSettings::reference(),
         )
         .unwrap();
         let kernel = march::Kernel::new(&scene);
