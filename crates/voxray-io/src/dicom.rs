@@ -469,7 +469,8 @@ const SHORT_LENGTH_VRS: [&[u8; 2]; 21] = [
 const LONG_LENGTH_VRS: [&[u8; 2]; 13] =
     [b"OB", b"OD", b"OF", b"OL", b"OV", b"OW", b"SQ", b"SV", b"UC", b"UN", b"UR", b"UT", b"UV"];
 
-/// How a part of a data set is encoded.
+/// How a data set is encoded (the same at every depth: the parser reads nested items, and an
+/// undefined-length element of any VR as a sequence, in the data set's encoding).
 #[derive(Clone, Copy, PartialEq, Eq)]
 struct Encoding {
     explicit: bool,
@@ -481,20 +482,15 @@ struct Encoding {
 enum Open {
     /// A sequence of items (`pixels`: an encapsulated pixel data sequence, whose items are raw
     /// fragments).
-    Sequence { end: Option<usize>, encoding: Encoding, pixels: bool },
+    Sequence { end: Option<usize>, pixels: bool },
     /// An item holding a nested data set.
-    Item { end: Option<usize>, encoding: Encoding },
+    Item { end: Option<usize> },
 }
 
 impl Open {
     fn end(&self) -> Option<usize> {
         match *self {
-            Open::Sequence { end, .. } | Open::Item { end, .. } => end,
-        }
-    }
-    fn encoding(&self) -> Encoding {
-        match *self {
-            Open::Sequence { encoding, .. } | Open::Item { encoding, .. } => encoding,
+            Open::Sequence { end, .. } | Open::Item { end } => end,
         }
     }
 }
@@ -507,7 +503,7 @@ impl Open {
 /// The DICOM parser allocates a buffer of an element's declared length before reading it and
 /// recurses into nested sequences; this walk runs first, so that neither a lying length nor a
 /// deeply nested file reaches it.
-fn scan_structure(data: &[u8], start: usize, encoding: Encoding, stop: Option<usize>) -> Result<usize, String> {
+fn scan_structure(data: &[u8], start: usize, enc: Encoding, stop: Option<usize>) -> Result<usize, String> {
     const UNDEFINED: u32 = 0xFFFF_FFFF;
     let mut stack: Vec<Open> = Vec::new();
     let mut pos = start;
@@ -526,7 +522,6 @@ fn scan_structure(data: &[u8], start: usize, encoding: Encoding, stop: Option<us
             return Ok(pos);
         }
         let limit = stack.iter().rev().find_map(Open::end).unwrap_or(data.len());
-        let enc = stack.last().map_or(encoding, Open::encoding);
         let u16_at = |o: usize| {
             let b = [data[o], data[o + 1]];
             if enc.big_endian { u16::from_be_bytes(b) } else { u16::from_le_bytes(b) }
@@ -561,9 +556,9 @@ fn scan_structure(data: &[u8], start: usize, encoding: Encoding, stop: Option<us
             pos += 8;
             match (element, stack.last().copied()) {
                 (0xE000, Some(Open::Sequence { pixels: true, .. })) => pos = fits(pos, len)?,
-                (0xE000, Some(Open::Sequence { encoding, .. })) => {
+                (0xE000, Some(Open::Sequence { .. })) => {
                     let end = if len == UNDEFINED { None } else { Some(fits(pos, len)?) };
-                    stack.push(Open::Item { end, encoding });
+                    stack.push(Open::Item { end });
                 }
                 (0xE00D, Some(Open::Item { end: None, .. })) | (0xE0DD, Some(Open::Sequence { end: None, .. })) => {
                     stack.pop();
@@ -608,12 +603,11 @@ fn scan_structure(data: &[u8], start: usize, encoding: Encoding, stop: Option<us
         };
         pos += header;
         if &vr == b"SQ" || len == UNDEFINED {
-            // A sequence; undefined-length UN content is implicit VR little endian, and undefined-
-            // length pixel data is encapsulated.
+            // A sequence: the parser reads every undefined-length element as one, in the data
+            // set's encoding, and undefined-length pixel data as encapsulated fragments.
             let pixels = (group, element) == (0x7FE0, 0x0010) && &vr != b"SQ";
-            let encoding = if &vr == b"UN" && !pixels { Encoding { explicit: false, big_endian: false } } else { enc };
             let end = if len == UNDEFINED { None } else { Some(fits(pos, len)?) };
-            stack.push(Open::Sequence { end, encoding, pixels });
+            stack.push(Open::Sequence { end, pixels });
             let depth = stack.iter().filter(|o| matches!(o, Open::Sequence { .. })).count();
             if depth > MAX_SEQUENCE_DEPTH {
                 return Err(format!(

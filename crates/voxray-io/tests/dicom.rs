@@ -342,3 +342,22 @@ fn a_lying_element_length_is_refused_before_the_parser_allocates_it() {
     let e = read_series(dir.path(), &opts()).unwrap_err().to_string();
     assert!(e.contains("declares") && e.contains("s0.dcm"), "{e}");
 }
+
+#[test]
+fn an_undefined_length_un_sequence_is_walked_in_the_data_sets_encoding() {
+    // The parser reads an undefined-length UN element as a sequence in the data set's own
+    // encoding (explicit VR here), so the walk must too: read as implicit VR, the inner element's
+    // VR and length bytes would make a length of 280 917 and the valid file would be refused.
+    let dir = series(&[Slice::at(0.0, 0)]);
+    let p = dir.path().join("s0.dcm");
+    let bytes = std::fs::read(&p).unwrap();
+    let at = bytes.windows(4).rposition(|w| w == [0x08, 0x00, 0x16, 0x00]).unwrap();
+    let mut un = vec![0x08, 0x00, 0x15, 0x11, b'U', b'N', 0, 0, 0xFF, 0xFF, 0xFF, 0xFF];
+    un.extend_from_slice(&[0xFE, 0xFF, 0x00, 0xE0, 0xFF, 0xFF, 0xFF, 0xFF]);
+    un.extend_from_slice(&[0x08, 0x00, 0x50, 0x11, b'U', b'I', 4, 0, b'1', b'.', b'2', 0]);
+    un.extend_from_slice(&[0xFE, 0xFF, 0x0D, 0xE0, 0, 0, 0, 0]);
+    un.extend_from_slice(&[0xFE, 0xFF, 0xDD, 0xE0, 0, 0, 0, 0]);
+    std::fs::write(&p, [&bytes[..at], &un, &bytes[at..]].concat()).unwrap();
+    let v = read_series(dir.path(), &opts()).unwrap();
+    assert_eq!(v.dims(), [4, 3, 1]);
+}
