@@ -9,7 +9,6 @@
 //! dims, length and checksum all match; anything else is a [`Miss`] and the caller rebuilds. Writes go
 //! to a temporary file renamed into place, so a reader never sees half a file.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use voxray_core::Volume;
@@ -150,14 +149,7 @@ pub fn save(path: &Path, key: &Key, coding: &Coding) -> std::io::Result<()> {
     if let Some(kind) = crate::common::not_regular(path) {
         return Err(std::io::Error::other(format!("{} is {kind}, not a cache entry; left alone", path.display())));
     }
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    let mut f = std::fs::File::create(&tmp)?;
-    f.write_all(&b)?;
-    f.sync_all()?;
-    drop(f);
-    std::fs::rename(&tmp, path).inspect_err(|_| {
-        let _ = std::fs::remove_file(&tmp);
-    })
+    crate::common::write_atomic(path, &b)
 }
 
 fn encoder_code(e: Encoder) -> u8 {

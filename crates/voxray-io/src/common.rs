@@ -8,7 +8,7 @@
 //! caller asked for, and decompression stops one byte past the size the header promised.
 
 use std::fs::File;
-use std::io::Read;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 use voxray_core::volume::{ScalarType, Scalars, pipeline_bytes};
@@ -107,6 +107,15 @@ pub fn check_size(
     Ok((voxels as usize, bytes as usize))
 }
 
+/// `Ok` where `bytes` fit the budget `cap`, else the [`ReadError::TooLarge`] of `what` at `path`.
+pub fn within(path: &Path, what: &str, bytes: u128, cap: u64) -> Result<(), ReadError> {
+    if bytes <= cap as u128 {
+        Ok(())
+    } else {
+        Err(ReadError::TooLarge { path: path.to_path_buf(), what: what.into(), bytes, cap })
+    }
+}
+
 /// What a file system entry that is not a regular file is, for messages.
 fn kind_of(ft: std::fs::FileType) -> &'static str {
     #[cfg(unix)]
@@ -172,15 +181,13 @@ pub fn not_regular(path: &Path) -> Option<&'static str> {
 
 /// Reads a whole regular file, refusing one larger than the budget.
 pub fn read_file(path: &Path, opts: &ReadOptions) -> Result<Vec<u8>, ReadError> {
+    read_file_of_at_most(path, opts.max_bytes, opts)
+}
+
+/// Reads a whole regular file, refusing one larger than `max` bytes.
+pub fn read_file_of_at_most(path: &Path, max: u64, opts: &ReadOptions) -> Result<Vec<u8>, ReadError> {
     let (file, len) = open_regular(path, opts)?;
-    if len > opts.max_bytes {
-        return Err(ReadError::TooLarge {
-            path: path.to_path_buf(),
-            what: "reading the file".into(),
-            bytes: len as u128,
-            cap: opts.max_bytes,
-        });
-    }
+    within(path, "reading the file", len.into(), max)?;
     read_up_to(path, file, len)
 }
 
@@ -197,8 +204,8 @@ pub fn read_up_to(path: &Path, reader: impl Read, max: u64) -> Result<Vec<u8>, R
     Ok(out)
 }
 
-/// Reads the first bytes of a text-headed file: all of it up to [`MAX_HEADER_BYTES`], and
-/// whether the file goes on past them.
+/// Opens a text-headed file and reads its first bytes, all of it up to [`MAX_HEADER_BYTES`];
+/// returns the file (positioned after them), its length and those bytes.
 pub fn read_head(path: &Path, opts: &ReadOptions) -> Result<(File, u64, Vec<u8>), ReadError> {
     let (mut file, len) = open_regular(path, opts)?;
     let head = read_up_to(path, &mut file, len.min(MAX_HEADER_BYTES))?;
@@ -319,6 +326,22 @@ pub fn inflate_scalars(
         });
     }
     Ok(scalars)
+}
+
+/// Writes `bytes` to a temporary file beside `path`, synced, and renames it over `path`, so a reader
+/// never sees a half-written file; the temporary file is removed if any step fails.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let written = (|| {
+        let mut file = std::fs::File::create(&tmp)?;
+        file.write_all(bytes)?;
+        file.sync_all()
+    })();
+    written.and_then(|()| std::fs::rename(&tmp, path)).inspect_err(|_| {
+        let _ = std::fs::remove_file(&tmp);
+    })
 }
 
 /// Whether `bytes` start with the gzip magic.

@@ -26,7 +26,9 @@ use dicom_object::{DefaultDicomObject, FileMetaTable, OpenFileOptions};
 use voxray_core::Volume;
 use voxray_core::volume::{ScalarType, Scalars, ValueScaling};
 
-use crate::common::{Endian, check_inside, check_size, decode_vec, open_regular, read_file, read_up_to, slice_voxels};
+use crate::common::{
+    Endian, check_inside, check_size, decode_vec, open_regular, read_file, read_up_to, slice_voxels, within,
+};
 use crate::{ReadError, ReadOptions};
 
 const FORMAT: &str = "DICOM";
@@ -79,7 +81,7 @@ pub fn read_series(dir: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> 
         }
         let (file, _) = open_regular(p, opts)?;
         let head = read_up_to(p, file, 132)?;
-        if head.get(128..132) == Some(b"DICM") || head.get(..4) == Some(b"DICM") {
+        if magic_offset(&head).is_some() {
             candidates.push(p);
         } else if has_dicom_name(p) {
             return Err(ReadError::Magic {
@@ -104,14 +106,7 @@ pub fn read_series(dir: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> 
             check_size(dir, [s.cols, s.rows, candidates.len() as u64], s.ty, opts)?;
         }
         held += s.pixels.len() as u128;
-        if held > opts.max_bytes as u128 {
-            return Err(ReadError::TooLarge {
-                path: dir.to_path_buf(),
-                what: format!("the pixels of {} slices", slices.len() + 1),
-                bytes: held,
-                cap: opts.max_bytes,
-            });
-        }
+        within(dir, &format!("the pixels of {} slices", slices.len() + 1), held, opts.max_bytes)?;
         slices.push(s);
     }
     let Some(first) = slices.first() else {
@@ -242,6 +237,16 @@ pub fn read_series(dir: &Path, opts: &ReadOptions) -> Result<Volume, ReadError> 
         .map_err(|source| ReadError::Volume { path: dir.to_path_buf(), source })
 }
 
+/// Where a Part 10 file's `DICM` magic is in its first bytes: after a 128-byte preamble, or at
+/// the start without one.
+fn magic_offset(head: &[u8]) -> Option<usize> {
+    match (head.get(128..132), head.get(..4)) {
+        (Some(b"DICM"), _) => Some(128),
+        (_, Some(b"DICM")) => Some(0),
+        _ => None,
+    }
+}
+
 /// Whether a file's name says it is a DICOM slice (`.dcm`, `.dicom`, `.ima`).
 fn has_dicom_name(path: &Path) -> bool {
     path.extension().is_some_and(|e| ["dcm", "dicom", "ima"].iter().any(|x| e.eq_ignore_ascii_case(x)))
@@ -251,18 +256,11 @@ fn has_dicom_name(path: &Path) -> bool {
 /// like a DICOM file.
 fn read_slice(path: &Path, opts: &ReadOptions) -> Result<Option<Slice>, ReadError> {
     let bytes = read_file(path, opts)?;
-    // Part 10 files: `DICM` after a 128-byte preamble, or at the start without one.
-    let start = match (bytes.get(128..132), bytes.get(..4)) {
-        (Some(b"DICM"), _) => 128,
-        (_, Some(b"DICM")) => 0,
-        _ => {
-            return Err(ReadError::Magic {
-                path: path.to_path_buf(),
-                format: FORMAT,
-                what: "no `DICM` magic at byte 128 or 0".into(),
-            });
-        }
-    };
+    let start = magic_offset(&bytes).ok_or_else(|| ReadError::Magic {
+        path: path.to_path_buf(),
+        format: FORMAT,
+        what: "no `DICM` magic at byte 128 or 0".into(),
+    })?;
     let body = &bytes[start..];
     let hdr = |what: String| ReadError::header(path, FORMAT, what);
     let corrupt = |what: String| ReadError::Corrupt { path: path.to_path_buf(), what };

@@ -70,27 +70,12 @@ pub fn write_output(path: &Path, bytes: &[u8]) -> Result<(), ImageError> {
         Ok(meta) if meta.is_file() => {
             // Replace the file the path resolves to, so a symlink keeps pointing at the image.
             let target = path.canonicalize().map_err(io)?;
-            write_atomic(&target, bytes).map_err(io)
+            crate::common::write_atomic(&target, bytes).map_err(io)
         }
         Ok(meta) => write_special(path, meta.file_type(), bytes),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => write_atomic(path, bytes).map_err(io),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => crate::common::write_atomic(path, bytes).map_err(io),
         Err(e) => Err(io(e)),
     }
-}
-
-/// Writes `bytes` to a temporary file beside `path` and renames it over `path`.
-fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let written = (|| {
-        let mut file = std::fs::File::create(&tmp)?;
-        file.write_all(bytes)?;
-        file.sync_all()
-    })();
-    written.and_then(|()| std::fs::rename(&tmp, path)).inspect_err(|_| {
-        let _ = std::fs::remove_file(&tmp);
-    })
 }
 
 /// Writes into an existing path that is not a regular file: a character device or a FIFO in

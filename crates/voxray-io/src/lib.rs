@@ -88,16 +88,7 @@ impl Format {
 /// Reads a UTF-8 text file (a transfer function, say) of at most `max` bytes: a regular file only,
 /// inside [`ReadOptions::root`] where one is set.
 pub fn read_text(path: &Path, max: u64, opts: &ReadOptions) -> Result<String, ReadError> {
-    let (file, len) = common::open_regular(path, opts)?;
-    if len > max {
-        return Err(ReadError::TooLarge {
-            path: path.to_path_buf(),
-            what: "reading the file".into(),
-            bytes: len as u128,
-            cap: max,
-        });
-    }
-    let bytes = common::read_up_to(path, file, len)?;
+    let bytes = common::read_file_of_at_most(path, max, opts)?;
     String::from_utf8(bytes).map_err(|e| ReadError::Corrupt {
         path: path.to_path_buf(),
         what: format!("not UTF-8 text (byte {} is not part of a UTF-8 character)", e.utf8_error().valid_up_to()),

@@ -21,7 +21,7 @@ use voxray_core::volume::{ScalarType, Scalars, ValueScaling};
 
 use crate::common::{
     Compression, Endian, MAX_HEADER_BYTES, check_size, encode_scalars, inflate_scalars, open_regular, read_head,
-    read_scalars, read_up_to,
+    read_scalars, read_up_to, within,
 };
 use crate::{ReadError, ReadOptions};
 
@@ -211,25 +211,11 @@ fn read_data(
         Encoding::Gzip => {
             // `byte skip` counts bytes of the decompressed stream: they are inflated into nothing,
             // no more of them than the budget.
-            if skip > opts.max_bytes {
-                return Err(ReadError::TooLarge {
-                    path: path.to_path_buf(),
-                    what: format!("skipping {skip} decompressed bytes"),
-                    bytes: skip as u128,
-                    cap: opts.max_bytes,
-                });
-            }
+            within(path, &format!("skipping {skip} decompressed bytes"), skip.into(), opts.max_bytes)?;
             inflate_scalars(path, reader.take(remaining), Compression::Gzip, skip, count, ty, endian)
         }
         Encoding::Ascii => {
-            if remaining > opts.max_bytes {
-                return Err(ReadError::TooLarge {
-                    path: path.to_path_buf(),
-                    what: "reading the ascii data".into(),
-                    bytes: remaining as u128,
-                    cap: opts.max_bytes,
-                });
-            }
+            within(path, "reading the ascii data", remaining.into(), opts.max_bytes)?;
             let bytes = read_up_to(path, reader, remaining)?;
             let text = std::str::from_utf8(bytes.get(skip as usize..).unwrap_or_default())
                 .map_err(|_| ReadError::Corrupt { path: path.to_path_buf(), what: "ascii data are not text".into() })?;
