@@ -73,11 +73,7 @@ impl std::fmt::Display for StdoutError {
     }
 }
 
-impl std::error::Error for StdoutError {
-    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
-        Some(&self.0)
-    }
-}
+impl std::error::Error for StdoutError {}
 
 /// The status of a run that stopped because its standard output was closed (128 + SIGPIPE, as a
 /// shell reports a program a closed pipe ended).

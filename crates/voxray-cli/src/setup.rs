@@ -36,7 +36,7 @@ pub fn open(input: &InputArgs, render: &RenderArgs) -> Result<(Option<&'static B
     let scene = bench_scene(input)?;
     let mut loaded = load_input(input, scene)?;
     let job = Job::new(render, input, scene, &loaded)?;
-    job.configure(&mut loaded.session, input.budget())?;
+    job.configure(&mut loaded.session)?;
     Ok((scene, loaded, job))
 }
 
@@ -66,8 +66,8 @@ fn parse_scalar_type(s: &str) -> Result<ScalarType> {
 /// file's pipeline bytes against the memory budget from its header; the session checks the
 /// phantom's and a resampled volume's before it classifies.)
 pub fn load_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input> {
-    let (mut volume, format, mut label, is_phantom) = load_raw_input(args, scene)?;
     let budget = args.budget();
+    let (mut volume, format, mut label, is_phantom) = load_raw_input(args, scene, budget)?;
     if let Some(dims) = args.resample {
         // The resampling works in f64 before converting to the stored type.
         let voxels = dims.iter().map(|&d| d as u128).product::<u128>();
@@ -89,8 +89,12 @@ pub fn load_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<Input>
 
 /// Loads the input: a file or DICOM directory, a raw file or series, a scene's file, or the phantom.
 /// Returns the volume, its format's name, its label and whether it is the phantom.
-fn load_raw_input(args: &InputArgs, scene: Option<&BenchScene>) -> Result<(Volume, &'static str, String, bool)> {
-    let opts = ReadOptions::with_budget(args.budget());
+fn load_raw_input(
+    args: &InputArgs,
+    scene: Option<&BenchScene>,
+    budget: u64,
+) -> Result<(Volume, &'static str, String, bool)> {
+    let opts = ReadOptions::with_budget(budget);
     let path: PathBuf = match (&args.input, scene) {
         (Some(p), _) => p.clone(),
         (None, Some(s)) => {
@@ -293,7 +297,6 @@ impl Job {
             translate: args.translate.unwrap_or([0.0; 3]),
         };
         settings.validate().context("the render settings")?;
-        raycast::validate_placement(&placement).context("the volume's placement (--rotate, --scale, --translate)")?;
         let lights = args.light.iter().map(|s| parse_light(s)).collect::<Result<Vec<_>>>()?;
         if let (Some(n), Some(f)) = (args.near, args.far)
             && n >= f
@@ -316,15 +319,15 @@ impl Job {
     }
 
     /// Sets the session up as the options say: transfer function, noise filter (its defaults
-    /// resolved against the data), encoder and bound, cache, placement, material and budget.
-    pub fn configure(&self, session: &mut Session, budget: u64) -> Result<()> {
+    /// resolved against the data), encoder and bound, cache, placement and material (the budget
+    /// came with the input).
+    pub fn configure(&self, session: &mut Session) -> Result<()> {
         session.set_transfer_function(self.tf.clone()).context("the transfer function")?;
         session.set_diffusion(self.diffusion(session.volume())).context("--denoise")?;
         session.set_encoder(self.encoder, self.edc_bound).context("--encoder/--edc-bound")?;
         session.set_cache_dir((!self.args.no_cache).then(|| self.cache_dir()));
         session.set_placement(self.placement).context("the volume's placement (--rotate, --scale, --translate)")?;
         session.set_material(self.material);
-        session.set_budget(budget);
         Ok(())
     }
 
