@@ -105,6 +105,21 @@ impl ScalarType {
         }
     }
 
+    /// The smallest and largest value an integer type holds (`None` for the float types).
+    pub fn integer_range(self) -> Option<(f64, f64)> {
+        Some(match self {
+            ScalarType::U8 => (0.0, f64::from(u8::MAX)),
+            ScalarType::I8 => (f64::from(i8::MIN), f64::from(i8::MAX)),
+            ScalarType::U16 => (0.0, f64::from(u16::MAX)),
+            ScalarType::I16 => (f64::from(i16::MIN), f64::from(i16::MAX)),
+            ScalarType::U32 => (0.0, f64::from(u32::MAX)),
+            ScalarType::I32 => (f64::from(i32::MIN), f64::from(i32::MAX)),
+            ScalarType::U64 => (0.0, u64::MAX as f64),
+            ScalarType::I64 => (i64::MIN as f64, i64::MAX as f64),
+            ScalarType::F32 | ScalarType::F64 => return None,
+        })
+    }
+
     /// Whether the type is a floating-point type.
     pub fn is_float(self) -> bool {
         matches!(self, ScalarType::F32 | ScalarType::F64)
@@ -428,8 +443,14 @@ impl Volume {
             let z = index / (dims[0] * dims[1]);
             return Err(VolumeError::NonFinite { index, x, y, z });
         }
-        if scaling != ValueScaling::IDENTITY {
-            // The physical values are finite when the extremes' are (the scaling is linear).
+        // The physical values are finite when the extremes' are (the scaling is linear): where the
+        // whole range of an integer type scales to finite values (almost always), no scan of the
+        // voxels is needed; otherwise their own extremes decide.
+        let type_fits = scalars
+            .scalar_type()
+            .integer_range()
+            .is_some_and(|(lo, hi)| scaling.apply(lo).is_finite() && scaling.apply(hi).is_finite());
+        if scaling != ValueScaling::IDENTITY && !type_fits {
             let (lo, hi) = scalars.min_max().unwrap_or((0.0, 0.0));
             if let Some(stored) = [lo, hi].into_iter().find(|&x| !scaling.apply(x).is_finite()) {
                 return Err(VolumeError::Overflow { slope: scaling.slope, intercept: scaling.intercept, stored });
@@ -737,5 +758,21 @@ mod tests {
         // The x index axis points along the first column of the direction matrix.
         let dx = v.world_from_index(DVec3::X) - v.world_from_index(DVec3::ZERO);
         assert!((dx - DVec3::new(c, s, 0.0) * 0.5).length() < 1e-12);
+    }
+
+    #[test]
+    fn a_scaling_is_refused_only_where_the_voxels_it_meets_overflow() {
+        let scaled = |s: Scalars, slope: f64| {
+            Volume::new([2, 1, 1], s, [1.0; 3], [0.0; 3], IDENTITY_ROWS, ValueScaling { slope, intercept: 0.0 })
+        };
+        // The type's whole range scales to finite values: accepted without a scan.
+        assert!(scaled(Scalars::I32(vec![-5, i32::MAX]), 1e290).is_ok());
+        // It does not, but these voxels do: accepted after one.
+        assert!(scaled(Scalars::U16(vec![3, 10]), 1e305).is_ok());
+        // These overflow.
+        let e = scaled(Scalars::U8(vec![0, 2]), 1e308);
+        assert!(matches!(e, Err(VolumeError::Overflow { stored, .. }) if stored == 2.0), "{e:?}");
+        let e = scaled(Scalars::F32(vec![1.0, 3e38]), 1e300);
+        assert!(matches!(e, Err(VolumeError::Overflow { .. })), "{e:?}");
     }
 }
