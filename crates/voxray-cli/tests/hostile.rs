@@ -363,15 +363,17 @@ fn output_over_a_device_node_writes_in_place_and_reports_no_space() {
 #[test]
 fn a_closed_or_full_stdout_ends_quietly_without_a_panic() {
     let dir = tempfile::tempdir().unwrap();
-    // `voxray info | head -1`: the reader closes the pipe after one line.
-    let mut child = Command::new(env!("CARGO_BIN_EXE_voxray"))
+    // `voxray info | head -1`: the reader closed the pipe (before the child starts, so that the
+    // child cannot finish writing first however the machine schedules the two).
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let child = Command::new(env!("CARGO_BIN_EXE_voxray"))
         .current_dir(dir.path())
         .args(["info", "--phantom-size", "16"])
-        .stdout(Stdio::piped())
+        .stdout(writer)
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    drop(child.stdout.take());
     let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(141), "a closed stdout ends with 141: {err}");

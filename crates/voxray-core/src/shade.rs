@@ -60,29 +60,34 @@ pub(crate) enum KernelLight {
     Point { position: Vec3, color: Vec3, ref_dist2: f32 },
 }
 
-/// Lighting prepared for one render.
+/// Lighting prepared for one render: Phong with the scene's lights and material, in `f32`, as
+/// every renderer shades a sample.
 #[derive(Clone, Debug)]
-pub(crate) struct Shader {
-    pub lights: Vec<KernelLight>,
-    pub ka: f32,
-    pub kd: f32,
-    pub ks: f32,
-    pub shininess: f32,
+pub struct Shader {
+    pub(crate) lights: Vec<KernelLight>,
+    pub(crate) ka: f32,
+    pub(crate) kd: f32,
+    pub(crate) ks: f32,
+    pub(crate) shininess: f32,
     /// `V·R` at and below which the specular term is zero: `2^(−100 / shininess)`, so that
     /// `(V·R)^shininess` and every power repeated squaring takes on the way stay at or above
     /// 2⁻¹⁰⁰ (0 for a shininess of 0 or less, whose powers do not fall).
-    pub specular_floor: f32,
+    pub(crate) specular_floor: f32,
 }
 
 /// The two terms a sample's colour is made of: `(ambient + diffuse)` multiplies the material colour,
 /// `specular` is added as light colour.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub(crate) struct Shading {
+pub struct Shading {
+    /// Ambient plus diffuse light: multiplies the material colour.
     pub diffuse: Vec3,
+    /// Specular light: added.
     pub specular: Vec3,
 }
 
 impl Shader {
+    /// The shader of `lights` and `material` for a volume centred at `volume_center` in the scene
+    /// (where a point light's distance is measured from).
     pub fn new(lights: &[Light], material: &Material, volume_center: DVec3) -> Shader {
         let v3 = |a: [f64; 3]| Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32);
         let lights = lights

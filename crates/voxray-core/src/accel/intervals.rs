@@ -13,7 +13,9 @@
 //!   than `d − f` from `p`, `f` being `p`'s fraction within its cell counted the way the ray goes;
 //!   with `d ≥ 1` the sample at `p` itself is 0 and is not even read. The skip keeps a margin
 //!   below that for the rounding of positions;
-//! - a `Coherent` interval ends no later than the ray's last sample in the volume (trimmed at exit).
+//! - no interval passes the last sample of the piece it was cut from: an `Empty` one ends at
+//!   `last + 1` at the latest, a `Coherent` one at `last` and a `Dense` one at `last + 1` (so a
+//!   path of several straight pieces is walked piece by piece, [`Walker::over`]).
 
 use glam::Vec3;
 
@@ -24,7 +26,7 @@ use super::{Bricks, MAX_DISTANCE, NON_EMPTY};
 pub enum Interval {
     /// Samples `k .. end` all have opacity 0: skip them.
     Empty {
-        /// First sample index after the interval.
+        /// First sample index after the interval (at most one past the piece's last sample).
         end: i64,
     },
     /// Opacity is linear within the EDC bound from sample `k` to sample `end`: sample both ends and
@@ -212,7 +214,7 @@ impl<'a> Walker<'a> {
         let d = (code & MAX_DISTANCE) as i64;
         if code & NON_EMPTY == 0 {
             if d >= 1 {
-                return Interval::Empty { end: k + self.leap(code, p()) + 1 };
+                return Interval::Empty { end: (k + self.leap(code, p()) + 1).min(last + 1) };
             }
         } else if d >= 1 {
             let Some(shortest) = self.segments_from else {
@@ -236,6 +238,50 @@ impl<'a> Walker<'a> {
         // sample is exact (one of opacity 0 adds nothing), so the run only trades code reads for
         // samples; it can only lower `new`'s error, never raise it above the bound.
         dense(k, self.run - 1, last)
+    }
+}
+
+impl Walker<'_> {
+    /// The intervals of one straight piece of a ray, samples `first ..= last`, sample `k` lying at
+    /// index-space position `at(k)`: contiguous, the first starting at `first`, none passing
+    /// `last`. Each item is `(k, interval)`, the interval starting at sample `k`; every item read
+    /// one code (a fetch).
+    pub fn over<F: Fn(i64) -> Vec3>(&self, first: i64, last: i64, at: F) -> Intervals<'_, F> {
+        Intervals { walker: self, k: first, last, at }
+    }
+}
+
+/// The intervals of one piece ([`Walker::over`]).
+pub struct Intervals<'w, F> {
+    walker: &'w Walker<'w>,
+    k: i64,
+    last: i64,
+    at: F,
+}
+
+impl<F: Fn(i64) -> Vec3> Iterator for Intervals<'_, F> {
+    type Item = (i64, Interval);
+
+    #[inline]
+    fn next(&mut self) -> Option<(i64, Interval)> {
+        let k = self.k;
+        if k > self.last {
+            return None;
+        }
+        let interval = self.walker.at((self.at)(k), k, self.last);
+        self.k = interval.end();
+        Some((k, interval))
+    }
+}
+
+impl Interval {
+    /// The sample the next interval starts at: `end` of `Empty` and `Dense`, and of `Coherent`
+    /// too (its far end sample is the next interval's first, buffered, not taken twice).
+    #[inline]
+    pub fn end(self) -> i64 {
+        match self {
+            Interval::Empty { end } | Interval::Coherent { end } | Interval::Dense { end } => end,
+        }
     }
 }
 

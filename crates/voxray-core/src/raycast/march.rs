@@ -15,6 +15,7 @@ use super::lanes::{
     self, AHEAD, Batch, Entry, Evaluated, HALF, LANES, LaneContext, LeapContext, LeapLanes, PacketContext, PacketLanes,
     PacketRay, RayLine, SEGMENT, Simd, WALKERS, WIDE, WalkQueue,
 };
+use super::path::{Accumulator, OPAQUE_BELOW, Piece};
 use super::sample::{Interpolation, Sampler};
 use super::{Scene, SegmentMode, Stats};
 use crate::accel::intervals::{Interval, Method, ROUNDING_MARGIN, STILL, WalkTerms, Walker, fixed};
@@ -25,24 +26,27 @@ use crate::transfer::VoxelColor;
 
 /// `α' = 1 − (1 − α)^(Δs/Δs₀)`: opacity of a sample taken over Δs when the transfer function gives it
 /// for Δs₀ (SPEC §1, eq. 6.21).
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct OpacityCorrection {
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OpacityCorrection {
     exponent: f32,
 }
 
 impl OpacityCorrection {
+    /// The correction of samples `step` apart when the transfer function's opacity is for
+    /// `reference` (both in the same units).
     pub fn new(step: f64, reference: f64) -> Self {
         OpacityCorrection { exponent: (step / reference) as f32 }
     }
     /// Whether the SIMD lanes weigh samples with this correction, the only ones they compute
     /// exactly: `Some(true)` for the exponent ½, `Some(false)` for 1, else `None`.
-    pub fn lanes_weigh(&self) -> Option<bool> {
+    pub(crate) fn lanes_weigh(&self) -> Option<bool> {
         match self.exponent {
             0.5 => Some(true),
             1.0 => Some(false),
             _ => None,
         }
     }
+    /// The opacity `α'` of a sample whose transfer function gives `alpha`.
     #[inline]
     pub fn apply(&self, alpha: f32) -> f32 {
         if alpha >= 1.0 {
@@ -132,6 +136,17 @@ pub(crate) const LOCATE: usize = 8;
 /// A ray's first and last sample inside the volume, its line and its walker's terms; `None` where
 /// it misses the volume.
 type Located = Option<(i64, i64, RayLine, WalkTerms)>;
+
+/// Where a ray (or a piece of one) starts: its samples `k.0 ..= k.1` on `line`, its walker's
+/// terms, what is accumulated before it, and its gradient map where it is not the scene's.
+#[derive(Clone, Copy)]
+struct Start {
+    k: (i64, i64),
+    line: RayLine,
+    terms: WalkTerms,
+    acc: Accumulator,
+    to_scene: Option<glam::Mat3>,
+}
 
 /// Rays walked side by side by [`Kernel::cast_group`]: one per walker lane.
 pub(crate) const GROUP: usize = WALKERS;
@@ -389,6 +404,8 @@ impl Default for Ahead {
 pub(crate) struct PacketScratch {
     rays: Vec<PacketRay>,
     index: Vec<usize>,
+    /// Each ray's accumulator at its start.
+    started: Vec<[f32; 4]>,
     /// Each ray's colour and transparency.
     results: Vec<[f32; 4]>,
     lanes: Box<PacketLanes>,
@@ -400,6 +417,16 @@ pub(crate) struct PacketScratch {
     handoff: Vec<Entry>,
 }
 
+/// A thread's scratch for [`Kernel::march_many`]: made once, kept from call to call.
+#[derive(Default)]
+pub struct MarchScratch {
+    group: Box<GroupScratch>,
+    packets: PacketScratch,
+    /// A round's pieces: their octants and paths.
+    round: Vec<(usize, usize)>,
+    out: Vec<[f32; 4]>,
+}
+
 /// Scratch of [`Kernel::resample_ray`]: a batch (and a second ray's, joined to it as the render
 /// joins them) and what the lanes made of it.
 #[derive(Default)]
@@ -408,49 +435,6 @@ pub(crate) struct Scratch {
     second: Batch,
     out: Evaluated,
 }
-
-/// Colour and transparency accumulated along a ray. The colour in one 16-byte vector and the
-/// transparency apart: the recurrence is sequential, and packing the two together only adds
-/// shuffles to its chain.
-#[derive(Clone, Copy)]
-struct Accumulator {
-    color: Vec3A,
-    transparency: f32,
-}
-
-impl Accumulator {
-    const EMPTY: Accumulator = Accumulator { color: Vec3A::ZERO, transparency: 1.0 };
-
-    /// Front to back: adds the shaded colour `diffuse·material + specular` at weight `T·a`, then
-    /// `T ← T·(1 − a)`.
-    #[inline(always)]
-    fn add(&mut self, a: f32, shading: &Shading, material: Vec3) {
-        self.add_shaded(a, Vec3A::from(shading.diffuse) * Vec3A::from(material) + Vec3A::from(shading.specular));
-    }
-
-    /// [`Accumulator::add`] of a colour already shaded.
-    #[inline(always)]
-    fn add_shaded(&mut self, a: f32, shaded: Vec3A) {
-        let w = self.transparency * a;
-        self.color += shaded * w;
-        self.attenuate(1.0 - a);
-    }
-
-    /// `T ← T·f`, and 0 below [`OPAQUE_BELOW`].
-    #[inline(always)]
-    fn attenuate(&mut self, f: f32) {
-        self.transparency *= f;
-        if self.transparency < OPAQUE_BELOW {
-            self.transparency = 0.0;
-        }
-    }
-}
-
-/// Transparency below which a ray counts as opaque (T = 0): 2⁻⁶⁴. What it would still let through
-/// cannot change a pixel, and carried on it falls into the subnormal floats, whose arithmetic this
-/// CPU runs up to a hundred times slower (a ray through opaque material without early termination
-/// takes every sample behind it). Every method and path composites so.
-const OPAQUE_BELOW: f32 = f32::from_bits(63 << 23);
 
 /// One render's kernel state, shared read-only by all threads. Public so that tests can walk single
 /// rays ([`Kernel::intervals`], [`Kernel::sample_opacity`]).
@@ -644,14 +628,15 @@ impl<'a> Kernel<'a> {
         Some((k0 as i64, k1 as i64))
     }
 
-    /// Resamples at `p` (scene position `pos`), shading only where the opacity is non-zero.
+    /// Resamples at `p` (scene position `pos`), shading only where the opacity is non-zero, the
+    /// gradient mapped to the scene by `to_scene`.
     #[inline]
-    fn sample(&self, p: Vec3, pos: Vec3, view: Vec3) -> Sample {
+    fn sample(&self, p: Vec3, pos: Vec3, view: Vec3, to_scene: &glam::Mat3) -> Sample {
         let alpha = self.sampler.opacity(p);
         if alpha <= 0.0 {
             return Sample::default();
         }
-        let gradient = self.gradient_to_scene * self.sampler.gradient(p);
+        let gradient = *to_scene * self.sampler.gradient(p);
         Sample { alpha, shading: self.shader.shade(gradient, pos, view), color: self.sampler.color(p, alpha) }
     }
 
@@ -770,7 +755,7 @@ impl<'a> Kernel<'a> {
         debug_assert!(self.weigh.is_none(), "weighing needs the lanes");
         for i in 0..batch.n {
             let (p, pos) = at(i);
-            self.sample(p, pos, -batch.line(i).d_scene).put(out, i);
+            self.sample(p, pos, -batch.line(i).d_scene, &self.gradient_to_scene).put(out, i);
         }
     }
 
@@ -1129,7 +1114,7 @@ impl<'a> Kernel<'a> {
         w.cap = LANES;
         let finished = self.composite_batch(w, (&planned.events, &planned.batch.segments), out, off, stats);
         if finished {
-            *pixel = self.pixel(&w.acc);
+            *pixel = w.acc.to_array();
             *walk = None;
         }
         first.then_some(finished)
@@ -1192,9 +1177,9 @@ impl<'a> Kernel<'a> {
 
     /// One sample, counted (the scalar path evaluates exactly what it composites).
     #[inline]
-    fn sample_counted(&self, walk: &RayWalk, k: i64, stats: &mut Stats) -> Sample {
-        let (p, pos) = walk.at(k);
-        let s = self.sample(p, pos, -walk.line.d_scene);
+    fn sample_counted(&self, line: &RayLine, k: i64, to_scene: &glam::Mat3, stats: &mut Stats) -> Sample {
+        let (p, pos) = line.at(k);
+        let s = self.sample(p, pos, -line.d_scene, to_scene);
         stats.samples += 1;
         stats.evaluated += 1;
         stats.shaded += (s.alpha > 0.0) as u64;
@@ -1202,62 +1187,204 @@ impl<'a> Kernel<'a> {
     }
 
     /// Casts one ray one sample at a time: the scalar path, without batches (the same samples,
-    /// composited in the same order, as [`Kernel::cast_group`]).
+    /// composited in the same order, as [`Kernel::cast_group`]); returns its pixel.
     pub(crate) fn cast_one(&self, ray: &Ray, stats: &mut Stats, leap_codes: Option<&'a [u8]>) -> [f32; 4] {
         match self.begin(ray, stats, leap_codes) {
-            Some(w) => self.walk_from(&w, w.k, Accumulator::EMPTY, stats),
+            Some(w) => self.pixel(&self.walk_from(&w, w.k, Accumulator::EMPTY, &self.gradient_to_scene, stats)),
             None => self.miss(),
         }
     }
 
-    /// [`Kernel::cast_one`] of a ray begun, from its sample `k` (before that sample's fetch, and
-    /// with no coherent segment's end buffered) with `acc` accumulated.
-    fn walk_from(&self, w: &RayWalk, mut k: i64, mut acc: Accumulator, stats: &mut Stats) -> [f32; 4] {
+    /// The straight ray `ray` as a path of one piece, where it meets the volume: its samples
+    /// inside the volume's box and its clipping range, mapping gradients as the scene does.
+    pub fn straight(&self, ray: &Ray) -> Option<Piece> {
+        let (first, last, line) = self.locate(ray)?;
+        Some(Piece { line, first, last, gradient_to_scene: self.gradient_to_scene })
+    }
+
+    /// The map from a gradient in index space to the scene's normal for an undeformed volume.
+    pub fn gradient_to_scene(&self) -> glam::Mat3 {
+        self.gradient_to_scene
+    }
+
+    /// Marches one ray's path, its pieces in order, from `acc` (what the pieces before them
+    /// accumulated; [`Accumulator::EMPTY`] at the eye): cuts each piece into intervals
+    /// ([`Walker::over`]: the coding's leaps, coherent segments and dense runs, none past the
+    /// piece's end), samples, shades (each piece's gradient map) and composites them, and stops
+    /// at early termination. The scalar path, one sample at a time; [`Kernel::march_many`] casts
+    /// many paths on the kernel's fastest path with the same bytes.
+    pub fn march(&self, pieces: &[Piece], mut acc: Accumulator, stats: &mut Stats) -> Accumulator {
+        for piece in pieces {
+            if self.terminated(&acc) {
+                break;
+            }
+            let walk = self.walk_of((piece.first, piece.last), piece.line, self.piece_codes(piece));
+            acc = self.walk_from(&walk, piece.first, acc, &piece.gradient_to_scene, stats);
+        }
+        acc
+    }
+
+    /// [`Kernel::march`] of many paths, `paths[i]` from `accs[i]` into `accs[i]`, on the kernel's
+    /// fastest path: a round per piece index, the round's pieces (of the paths not terminated yet)
+    /// grouped by the octant of their direction and cast in packets (methods `old` and `new` where
+    /// the lanes weigh and colour) or in batches (SIMD lanes), the accumulators passed in and out
+    /// of each cast. The same bytes as [`Kernel::march`] on every path. A piece whose gradient map
+    /// is not the scene's ([`Kernel::gradient_to_scene`]) is marched by the scalar loop.
+    pub fn march_many(
+        &self,
+        paths: &[&[Piece]],
+        accs: &mut [Accumulator],
+        stats: &mut Stats,
+        scratch: &mut MarchScratch,
+    ) -> Result<(), super::RenderError> {
+        if paths.len() != accs.len() {
+            return Err(super::RenderError::BadPiece(format!(
+                "{} paths but {} accumulators: give each path its own",
+                paths.len(),
+                accs.len()
+            )));
+        }
+        if self.simd == Simd::Scalar {
+            for (path, acc) in paths.iter().zip(accs.iter_mut()) {
+                *acc = self.march(path, *acc, stats);
+            }
+            return Ok(());
+        }
+        let MarchScratch { group, packets, round, out } = scratch;
+        let longest = paths.iter().map(|p| p.len()).max().unwrap_or(0);
+        for j in 0..longest {
+            round.clear();
+            for (c, path) in paths.iter().enumerate() {
+                let Some(piece) = path.get(j) else { continue };
+                if self.terminated(&accs[c]) {
+                    continue;
+                }
+                if piece.gradient_to_scene != self.gradient_to_scene {
+                    accs[c] = self.march(std::slice::from_ref(piece), accs[c], stats);
+                    continue;
+                }
+                round.push((crate::accel::octant::octant_of(piece.line.d.into()), c));
+            }
+            round.sort_by_key(|&(o, _)| o);
+            for same in round.chunk_by(|a, b| a.0 == b.0) {
+                let octant = same[0].0;
+                let codes = self.octants.map(|c| c.octant_bricked(octant));
+                let piece = |i: usize| &paths[same[i].1][j];
+                let chunk = if self.packet.is_some() { same.len() } else { GROUP };
+                for (at, part) in same.chunks(chunk).enumerate() {
+                    let at = at * chunk;
+                    out.clear();
+                    out.resize(part.len(), [0.0; 4]);
+                    if self.packet.is_some() {
+                        let start = |i: usize, _: &mut Stats| {
+                            let p = piece(at + i);
+                            let terms = Walker::terms(p.line.d * p.line.step);
+                            Some(Start {
+                                k: (p.first, p.last),
+                                line: p.line,
+                                terms,
+                                acc: accs[part[i].1],
+                                to_scene: None,
+                            })
+                        };
+                        self.cast_packet_from(part.len(), start, (codes, Some(octant)), stats, packets, out);
+                    } else {
+                        group.start_band();
+                        let start = |i: usize, _: &mut Stats| {
+                            let p = piece(at + i);
+                            Some(RayWalk { acc: accs[part[i].1], ..self.walk_of((p.first, p.last), p.line, codes) })
+                        };
+                        self.cast_group_from(part.len(), start, codes, stats, group, out);
+                    }
+                    for (&(_, c), &acc) in part.iter().zip(out.iter()) {
+                        accs[c] = Accumulator::raw(acc);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The walker that cuts `piece` into intervals, as [`Kernel::march`] walks it (its octant's
+    /// leap codes where the kernel leaps by octants); `None` for method `reference`, which takes
+    /// every sample.
+    pub fn walker(&self, piece: &Piece) -> Option<Walker<'a>> {
+        self.walk_of((piece.first, piece.last), piece.line, self.piece_codes(piece)).walker
+    }
+
+    /// The pixel of what a ray accumulated: its colour over the background, and its opacity.
+    pub fn over_background(&self, acc: &Accumulator) -> [f32; 4] {
+        self.pixel(acc)
+    }
+
+    /// The leap codes of a piece's octant, where the kernel leaps by octants.
+    fn piece_codes(&self, piece: &Piece) -> Option<&'a [u8]> {
+        self.octants.map(|c| c.octant_bricked(crate::accel::octant::octant_of(piece.line.d.into())))
+    }
+
+    /// [`Kernel::cast_one`] of a ray (or piece) begun, from its sample `k` (before that sample's
+    /// fetch, and with no coherent segment's end buffered) with `acc` accumulated; returns what is
+    /// accumulated at its end (or at early termination).
+    fn walk_from(
+        &self,
+        w: &RayWalk,
+        k: i64,
+        mut acc: Accumulator,
+        to_scene: &glam::Mat3,
+        stats: &mut Stats,
+    ) -> Accumulator {
         // The far end of the last coherent segment, reused as the next one's start (`sampleBuffered`).
         let mut buffered: Option<(i64, Sample)> = None;
-        'ray: while k <= w.k1 {
-            let interval = match &w.walker {
-                Some(walker) => {
-                    stats.fetches += 1;
-                    walker.at(w.at(k).0, k, w.k1)
-                }
-                None => Interval::Dense { end: w.k1 + 1 },
-            };
+        let sample = |j: i64, stats: &mut Stats| self.sample_counted(&w.line, j, to_scene, stats);
+        let every = [(k, Interval::Dense { end: w.k1 + 1 })];
+        let mut reference;
+        let mut walked;
+        let intervals: &mut dyn Iterator<Item = (i64, Interval)> = match &w.walker {
+            Some(walker) => {
+                walked = walker.over(k, w.k1, |j| w.at(j).0);
+                &mut walked
+            }
+            None => {
+                reference = every.into_iter().filter(|_| k <= w.k1);
+                &mut reference
+            }
+        };
+        let counted = w.walker.is_some() as u64;
+        for (k, interval) in intervals {
+            stats.fetches += counted;
             let start = match buffered.take() {
                 Some((bk, s)) if bk == k => Some(s),
                 _ => None,
             };
             match interval {
-                Interval::Empty { end } => k = end,
+                Interval::Empty { .. } => {}
                 Interval::Dense { end } => {
                     for j in k..end {
                         let s = match (j == k, start) {
                             (true, Some(s)) => s,
-                            _ => self.sample_counted(w, j, stats),
+                            _ => sample(j, stats),
                         };
                         stats.composited += 1;
                         if s.alpha > 0.0 && self.composite(&mut acc, s.alpha, &s.shading, s.color) {
                             stats.terminated += 1;
-                            break 'ray;
+                            return acc;
                         }
                     }
-                    k = end;
                 }
                 Interval::Coherent { end } => {
-                    let s0 = start.unwrap_or_else(|| self.sample_counted(w, k, stats));
-                    let s1 = self.sample_counted(w, end, stats);
+                    let s0 = start.unwrap_or_else(|| sample(k, stats));
+                    let s1 = sample(end, stats);
                     stats.segments += 1;
                     stats.composited += (end - k) as u64;
                     if self.composite_segment(&mut acc, &s0, &s1, end - k) {
                         stats.terminated += 1;
-                        break;
+                        return acc;
                     }
                     buffered = Some((end, s1));
-                    k = end;
                 }
             }
         }
-        self.pixel(&acc)
+        acc
     }
 
     /// The packets' settings, where this kernel can cast rays in packets ([`lanes::cast_packets`]):
@@ -1280,8 +1407,9 @@ impl<'a> Kernel<'a> {
         })
     }
 
-    /// Whether [`Kernel::cast_packet`] takes this kernel's rays.
-    pub(crate) fn casts_packets(&self) -> bool {
+    /// Whether this kernel casts the rays of methods `old` and `new` in packets, a ray a SIMD lane
+    /// (else in batches of one ray's samples where it has lanes, one sample at a time where not).
+    pub fn casts_packets(&self) -> bool {
         self.packet.is_some()
     }
 
@@ -1297,35 +1425,78 @@ impl<'a> Kernel<'a> {
         scratch: &mut PacketScratch,
         pixels: &mut [[f32; 4]],
     ) {
+        // The rays share an octant where they leap by its codes.
+        let octant = leap_codes.and(rays.first()).map(|ray| self.octant(ray));
+        let mut located = [None; LOCATE];
+        let start = |g: usize, stats: &mut Stats| {
+            stats.rays += 1;
+            if g.is_multiple_of(LOCATE) {
+                self.locate_many(&rays[g..(g + LOCATE).min(rays.len())], &mut located);
+            }
+            let (k0, k1, line, terms) = located[g % LOCATE]?;
+            stats.rays_hit += 1;
+            Some(Start { k: (k0, k1), line, terms, acc: Accumulator::EMPTY, to_scene: None })
+        };
+        self.cast_packet_from(rays.len(), start, (leap_codes, octant), stats, scratch, pixels);
+        for p in pixels.iter_mut() {
+            *p = self.pixel(&Accumulator::raw(*p));
+        }
+    }
+
+    /// [`Kernel::cast_packet`] of `n` rays or pieces, `start(g, stats)` giving each one's start
+    /// (`None`: it misses), into `accs`: what each one accumulated, `[r, g, b, T]`
+    /// ([`Accumulator::to_array`]; a miss, its start's or nothing). `leap_codes` are the codes of
+    /// the octant `octant` that every one's direction lies in, where they leap by one.
+    fn cast_packet_from(
+        &self,
+        n: usize,
+        mut start: impl FnMut(usize, &mut Stats) -> Option<Start>,
+        (leap_codes, octant): (Option<&'a [u8]>, Option<usize>),
+        stats: &mut Stats,
+        scratch: &mut PacketScratch,
+        accs: &mut [[f32; 4]],
+    ) {
         let (Some(pc), Some(ctx), Some(leap)) = (&self.packet, &self.lanes, &self.leap) else {
             unreachable!("cast_packet without packets");
         };
         // The rays share an octant where they leap by its codes: its corner codes too.
-        let corners = match (leap_codes, self.octants, rays.first()) {
-            (Some(_), Some(coding), Some(ray)) => coding.octant_corners(self.octant(ray)),
+        let corners = match (leap_codes, self.octants, octant) {
+            (Some(_), Some(coding), Some(o)) => coding.octant_corners(o),
             _ => &[],
         };
         let leap = LeapContext { codes: leap_codes.unwrap_or(leap.codes), corners, ..*leap };
-        let PacketScratch { rays: taken, index, results, lanes: st, out, walk, stream, queue, parked, handoff } =
-            scratch;
+        let PacketScratch {
+            rays: taken,
+            index,
+            started,
+            results,
+            lanes: st,
+            out,
+            walk,
+            stream,
+            queue,
+            parked,
+            handoff,
+        } = scratch;
         let mut walk_k = [0i32; WALKERS];
         taken.clear();
         index.clear();
-        let mut located = [None; LOCATE];
-        for g in 0..rays.len() {
-            stats.rays += 1;
-            if g % LOCATE == 0 {
-                self.locate_many(&rays[g..(g + LOCATE).min(rays.len())], &mut located);
-            }
-            let Some((k0, k1, line, terms)) = located[g % LOCATE] else {
-                pixels[g] = self.miss();
+        started.clear();
+        for (g, out) in accs.iter_mut().enumerate().take(n) {
+            let Some(Start { k: (k0, k1), line, terms, acc, to_scene }) = start(g, stats) else {
+                *out = Accumulator::EMPTY.to_array();
                 continue;
             };
-            stats.rays_hit += 1;
             let WalkTerms { along, down, per_voxel, margin } = terms;
             // Lane arithmetic is 32-bit (as for the walker lanes of `cast_group`), and so are the
-            // dense runs' fixed-point counts; the scalar loop takes any other ray.
-            if along.iter().any(|&s| s < 128.0) && k0 >= 0 && k1 < 1 << 30 && per_voxel < (1 << 31) / 128 {
+            // dense runs' fixed-point counts; the scalar loop takes any other ray, and any piece
+            // whose gradients map to the scene otherwise than the lanes' (the scene's) do.
+            if along.iter().any(|&s| s < 128.0)
+                && k0 >= 0
+                && k1 < 1 << 30
+                && per_voxel < (1 << 31) / 128
+                && to_scene.is_none()
+            {
                 taken.push(PacketRay {
                     line,
                     k0: k0 as i32,
@@ -1336,9 +1507,11 @@ impl<'a> Kernel<'a> {
                     margin: margin as i32,
                 });
                 index.push(g);
+                started.push(acc.to_array());
             } else {
                 let w = self.walk_of((k0, k1), line, leap_codes);
-                pixels[g] = self.walk_from(&w, k0, Accumulator::EMPTY, stats);
+                let to_scene = to_scene.unwrap_or(self.gradient_to_scene);
+                *out = self.walk_from(&w, k0, acc, &to_scene, stats).to_array();
             }
         }
         results.clear();
@@ -1350,7 +1523,7 @@ impl<'a> Kernel<'a> {
         // the volume keeps what it accumulated; the others queue for a lane.
         parked.clear();
         handoff.clear();
-        parked.extend((0..taken.len()).map(|i| Entry { ray: i as u32, k: taken[i].k0, acc: [0.0, 0.0, 0.0, 1.0] }));
+        parked.extend((0..taken.len()).map(|i| Entry { ray: i as u32, k: taken[i].k0, acc: started[i] }));
         let mut live = 0u32;
         loop {
             queue.clear();
@@ -1426,15 +1599,15 @@ impl<'a> Kernel<'a> {
                 break;
             }
         }
-        let accumulated = |[r, g, b, t]: [f32; 4]| Accumulator { color: Vec3A::new(r, g, b), transparency: t };
         for (&g, &acc) in index.iter().zip(results.iter()) {
-            pixels[g] = self.pixel(&accumulated(acc));
+            accs[g] = acc;
         }
         // Rays handed over at a coherent segment go on one sample at a time, from there.
         for e in handoff.iter() {
             let r = &taken[e.ray as usize];
             let w = self.walk_of((r.k0 as i64, r.k1 as i64), r.line, leap_codes);
-            pixels[index[e.ray as usize]] = self.walk_from(&w, e.k as i64, accumulated(e.acc), stats);
+            let acc = self.walk_from(&w, e.k as i64, Accumulator::raw(e.acc), &self.gradient_to_scene, stats);
+            accs[index[e.ray as usize]] = acc.to_array();
         }
     }
 
@@ -1456,7 +1629,29 @@ impl<'a> Kernel<'a> {
         group: &mut GroupScratch,
         pixels: &mut [[f32; 4]],
     ) {
-        debug_assert!(rays.len() <= GROUP && pixels.len() == rays.len());
+        // The group's rays leap by their octant's codes where they share one.
+        let leap_codes = self.octant_codes(rays);
+        let start = |g: usize, stats: &mut Stats| self.begin(&rays[g], stats, leap_codes);
+        self.cast_group_from(rays.len(), start, leap_codes, stats, group, pixels);
+        for p in pixels.iter_mut() {
+            *p = self.pixel(&Accumulator::raw(*p));
+        }
+    }
+
+    /// [`Kernel::cast_group`] of `n` rays or pieces, `start(g, stats)` beginning each one's walk
+    /// (`None`: it misses) by `leap_codes` (the codes of the octant all share, where they leap by
+    /// one), into `accs`: what each one accumulated, `[r, g, b, T]` ([`Accumulator::to_array`];
+    /// for a miss, nothing).
+    fn cast_group_from(
+        &self,
+        n: usize,
+        mut start: impl FnMut(usize, &mut Stats) -> Option<RayWalk<'a>>,
+        leap_codes: Option<&'a [u8]>,
+        stats: &mut Stats,
+        group: &mut GroupScratch,
+        pixels: &mut [[f32; 4]],
+    ) {
+        debug_assert!(n <= GROUP && pixels.len() == n);
         let GroupScratch { rays: scratch, leap, out, first } = group;
         // Rays that finished with their first batch, and rays that went on.
         let mut firsts = [0u32; 2];
@@ -1464,17 +1659,15 @@ impl<'a> Kernel<'a> {
         // The rays whose empty intervals SIMD lanes take (their lanes of `leap` are set here;
         // the others are never live, so what they hold does not matter).
         let mut vector = 0u64;
-        // The group's rays leap by their octant's codes where they share one.
-        let leap_codes = self.octant_codes(rays);
         let group_leap = self.leap.as_ref().map(|ctx| LeapContext { codes: leap_codes.unwrap_or(ctx.codes), ..*ctx });
-        for (g, ray) in rays.iter().enumerate() {
-            walks[g] = self.begin(ray, stats, leap_codes);
+        for g in 0..n {
+            walks[g] = start(g, stats);
             if let Some(w) = &mut walks[g] {
                 w.cap = *first;
                 scratch[g].ahead.k = Ahead::NONE.k;
             }
             match &walks[g] {
-                None => pixels[g] = self.miss(),
+                None => pixels[g] = Accumulator::EMPTY.to_array(),
                 Some(w) => {
                     if let (Some(_), Some(walker)) = (&self.leap, &w.walker) {
                         let (along, down) = walker.leap_terms();
@@ -1582,7 +1775,7 @@ impl<'a> Kernel<'a> {
                 let Some(w) = &walks[g] else { continue };
                 let n = scratch[g].batch.n;
                 if scratch[g].events.n == 0 {
-                    pixels[g] = self.pixel(&w.acc);
+                    pixels[g] = w.acc.to_array();
                     walks[g] = None;
                     continue;
                 }
@@ -1972,7 +2165,7 @@ mod tests {
                     };
                     let (p, pos) = batch.at(j);
                     let view = -batch.line(j).d_scene;
-                    let want = k.sample(p, pos, view);
+                    let want = k.sample(p, pos, view, &k.gradient_to_scene);
                     let got = Sample::get(&s.out, i);
                     assert_eq!(got.alpha.to_bits(), want.alpha.to_bits(), "{} alpha at {p}", simd.name());
                     assert_eq!(got.shading, want.shading, "{} shading at {p}", simd.name());

@@ -8,9 +8,11 @@
 
 mod lanes;
 mod march;
+mod path;
 pub mod sample;
 
-pub use march::Kernel;
+pub use march::{Kernel, MarchScratch, OpacityCorrection};
+pub use path::{Accumulator, OPAQUE_BELOW, Piece};
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
@@ -219,6 +221,9 @@ pub enum RenderError {
         /// Samples of the longest ray.
         per_ray: f64,
     },
+    /// A piece of a ray's path ([`Piece::new`]) that no ray can take.
+    #[error("{0}")]
+    BadPiece(String),
 }
 
 /// A number as a message shows it: plainly where that is short, in exponent form where not.
@@ -882,7 +887,7 @@ pub fn render_cancellable(
     // Bands of `GROUP_ROWS` rows, written in place; a band's groups are its `TILE`-wide columns,
     // cast from left to right with one scratch (reset per band, so that a band's batches, and the
     // statistics that count them, do not depend on the bands a thread did before).
-    let mut stats = image
+    let stats = image
         .pixels_mut()
         .par_chunks_mut(width * GROUP_ROWS)
         .enumerate()
@@ -902,17 +907,87 @@ pub fn render_cancellable(
             a.add(&b);
             a
         });
+    finish(scene, image, stats, start, cancel)
+}
+
+/// A frame from a render's image and statistics: gray where the settings say, timed; `None` where
+/// the render was cancelled.
+fn finish(scene: &Scene, mut image: Image, mut stats: Stats, start: Instant, cancel: &AtomicBool) -> Option<Frame> {
+    if cancel.load(Ordering::Relaxed) {
+        return None;
+    }
     if scene.settings.gray {
         for p in image.pixels_mut() {
             let l = luminance(p);
             *p = [l, l, l, p[3]];
         }
     }
-    if cancel.load(Ordering::Relaxed) {
-        return None;
-    }
     stats.time_ms = start.elapsed().as_secs_f64() * 1e3;
     Some(Frame { image, stats })
+}
+
+/// A ray's path as a renderer that bends or cuts rays makes it: `path(kernel, ray, pieces)` pushes
+/// the pieces of pixel ray `ray`'s path onto `pieces`, in order from the eye (none where the ray
+/// meets nothing). [`Kernel::straight`] gives the straight ray's one piece.
+pub type PathOf<'p> = dyn Fn(&Kernel, &Ray, &mut Vec<Piece>) + Sync + 'p;
+
+/// Renders `scene` seen by `camera` with every pixel's ray marched along the path `path` makes
+/// of it (a deformed volume's polylines, for instance): bands of rows over threads as [`render`]
+/// does, each band's paths cast together on the kernel's fastest path ([`Kernel::march_many`]),
+/// each pixel its path's colour over the background. Every pixel's path is asked for (a bent
+/// ray may meet the volume where its straight ray does not). With straight paths it gives
+/// [`render`]'s image bytes. Cancelled as [`render_cancellable`] is, between bands.
+pub fn render_paths(
+    scene: &Scene,
+    camera: &Camera,
+    (width, height): (usize, usize),
+    path: &PathOf,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<Option<Frame>, RenderError> {
+    let start = Instant::now();
+    let kernel = march::Kernel::new(scene);
+    let pixels = camera.pixels(width, height);
+    let mut image = Image::new(width, height);
+    let bands = height.div_ceil(GROUP_ROWS);
+    let done = AtomicUsize::new(0);
+    let stats = image
+        .pixels_mut()
+        .par_chunks_mut(width.max(1) * GROUP_ROWS)
+        .enumerate()
+        .map_init(
+            || (MarchScratch::default(), Vec::new(), Vec::new(), Vec::new()),
+            |(scratch, pieces, ends, accs), (band, px)| {
+                let mut stats = Stats::default();
+                if cancel.load(Ordering::Relaxed) {
+                    return Ok(stats);
+                }
+                pieces.clear();
+                ends.clear();
+                for (i, _) in px.iter().enumerate() {
+                    let (x, y) = (i % width, band * GROUP_ROWS + i / width);
+                    path(&kernel, &pixels.ray(x, y), pieces);
+                    ends.push(pieces.len());
+                }
+                let paths: Vec<&[Piece]> =
+                    (0..ends.len()).map(|i| &pieces[if i == 0 { 0 } else { ends[i - 1] }..ends[i]]).collect();
+                accs.clear();
+                accs.resize(px.len(), Accumulator::EMPTY);
+                kernel.march_many(&paths, accs, &mut stats, scratch)?;
+                for (p, acc) in px.iter_mut().zip(accs.iter()) {
+                    *p = kernel.over_background(acc);
+                }
+                stats.rays = px.len() as u64;
+                stats.rays_hit = paths.iter().filter(|p| !p.is_empty()).count() as u64;
+                progress(done.fetch_add(1, Ordering::Relaxed) + 1, bands);
+                Ok(stats)
+            },
+        )
+        .try_reduce(Stats::default, |mut a, b| {
+            a.add(&b);
+            Ok(a)
+        })?;
+    Ok(finish(scene, image, stats, start, cancel))
 }
 
 #[cfg(test)]

@@ -28,8 +28,9 @@ struct Cell {
     f: Vec3,
 }
 
-/// Reads opacity, gradient and colour of one [`OpacityVolume`].
-pub(crate) struct Sampler<'a> {
+/// Reads opacity, gradient and colour of one [`OpacityVolume`] at index-space positions (clamped to
+/// its box), as every renderer samples it.
+pub struct Sampler<'a> {
     opacity: &'a [u16],
     color: &'a VoxelColor,
     dims: [usize; 3],
@@ -40,6 +41,7 @@ pub(crate) struct Sampler<'a> {
 }
 
 impl<'a> Sampler<'a> {
+    /// The sampler of `volume` with the reconstruction `interpolation`.
     pub fn new(volume: &'a OpacityVolume, interpolation: Interpolation) -> Sampler<'a> {
         let d = volume.dims();
         Sampler {
