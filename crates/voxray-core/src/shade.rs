@@ -118,7 +118,7 @@ impl Shader {
 
     /// The specular exponent when it is a whole number up to 128 (the usual case), which
     /// [`Shader::specular_power`] takes by repeated squaring.
-    pub fn whole_power(&self) -> Option<u32> {
+    pub(crate) fn whole_power(&self) -> Option<u32> {
         let n = self.shininess;
         (n.fract() == 0.0 && (0.0..=128.0).contains(&n)).then_some(n as u32)
     }
