@@ -2,11 +2,13 @@
 
 use std::arch::x86_64::*;
 
+use super::batch::{Batch, Evaluated, LaneContext, RayLine};
+use super::ops::Lanes;
 use super::pair::Pair;
-use super::{
-    AHEAD, Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, RayLine, codes_ahead_lanes, evaluate_batch,
-    leap_lanes, segment_passes, weigh_passes,
-};
+use super::segment::segment_passes;
+use super::shade::evaluate_batch;
+use super::walk::{AHEAD, LeapContext, LeapLanes, codes_ahead_lanes, leap_lanes};
+use super::weights::weigh_passes;
 
 /// AVX2 vectors of 8 lanes; masks are all-ones float lanes.
 pub(super) struct Avx2;

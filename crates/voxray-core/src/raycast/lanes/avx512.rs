@@ -2,10 +2,12 @@
 
 use std::arch::x86_64::*;
 
-use super::{
-    AHEAD, Batch, Evaluated, LaneContext, Lanes, LeapContext, LeapLanes, RayLine, codes_ahead_lanes, evaluate_batch,
-    leap_lanes, segment_passes, weigh_passes,
-};
+use super::batch::{Batch, Evaluated, LaneContext, RayLine};
+use super::ops::Lanes;
+use super::segment::segment_passes;
+use super::shade::evaluate_batch;
+use super::walk::{AHEAD, LeapContext, LeapLanes, codes_ahead_lanes, leap_lanes};
+use super::weights::weigh_passes;
 
 /// AVX-512F vectors of 16 lanes.
 pub(super) struct Avx512;

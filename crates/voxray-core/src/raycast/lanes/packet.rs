@@ -9,10 +9,12 @@
 //! (past its last sample, or terminated early) or parked (in a gap of empty cells, for the walker
 //! lanes) takes the next ray waiting.
 
-use super::{
-    Evaluated, LaneContext, Lanes, LeapContext, Points, RayLine, WIDE, cell_codes, corrected, empty_codes,
-    evaluate_points, leap_samples, mean_or_lit, weigh_lanes,
-};
+use super::batch::{Evaluated, LaneContext, RayLine, WIDE};
+use super::ops::Lanes;
+use super::segment::mean_or_lit;
+use super::shade::{Points, evaluate_points};
+use super::walk::{LeapContext, cell_codes, empty_codes, leap_samples};
+use super::weights::{corrected, weigh_lanes};
 use crate::accel::intervals::FIXED;
 use crate::accel::{MAX_DISTANCE, NON_EMPTY};
 use crate::raycast::Stats;

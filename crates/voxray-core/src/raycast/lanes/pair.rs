@@ -4,7 +4,7 @@
 
 use std::marker::PhantomData;
 
-use super::Lanes;
+use super::ops::Lanes;
 
 /// `L`'s vectors in pairs: `2 · L::N` lanes, the low half first.
 pub(super) struct Pair<L>(PhantomData<L>);

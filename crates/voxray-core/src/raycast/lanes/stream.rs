@@ -8,17 +8,19 @@
 //! Rays come in by expand-loads from the queue's fields (written before the walk, so no load
 //! waits for a store in flight, which is what lost a walker refilled by scalar stores) and leave
 //! by a scatter of the sample each stopped at to its place in the queue. Each lane steps its ray
-//! exactly as [`super::leap`]'s lanes do ([`super::walk_step`]: the same positions, cells, codes,
-//! corner codes and leap lengths).
+//! exactly as [`super::leap`]'s lanes do ([`super::walk::walk_step`]: the same positions, cells,
+//! codes, corner codes and leap lengths).
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 
-use super::RayLine;
 #[cfg(target_arch = "x86_64")]
 use super::avx512::Avx512;
+use super::batch::RayLine;
 #[cfg(target_arch = "x86_64")]
-use super::{Lanes, LeapContext, walk_step};
+use super::ops::Lanes;
+#[cfg(target_arch = "x86_64")]
+use super::walk::{LeapContext, walk_step};
 
 /// The rays waiting to walk, field by field, and where each one's walk stopped.
 #[derive(Clone, Debug, Default)]
