@@ -28,7 +28,6 @@ mod ops;
 mod packet;
 #[cfg(target_arch = "x86_64")]
 mod pair;
-#[cfg(target_arch = "x86_64")]
 mod rays;
 mod sample;
 mod segment;
@@ -41,6 +40,9 @@ pub(crate) use batch::{Batch, Evaluated, HALF, LANES, LaneContext, RayLine, WIDE
 pub use dispatch::Simd;
 pub(crate) use dispatch::{cast_packets, codes_ahead, evaluate, leap, resample, segments, streams, walk_stream, weigh};
 pub(crate) use packet::{Entry, PacketContext, PacketLanes, PacketRay};
+#[cfg(target_arch = "x86_64")]
+pub(crate) use rays::locate_rays;
+pub(crate) use rays::{LOCATE, Located};
 pub(crate) use segment::SEGMENT;
 pub(crate) use stream::WalkQueue;
 pub(crate) use walk::{AHEAD, LeapContext, LeapLanes, WALKERS};

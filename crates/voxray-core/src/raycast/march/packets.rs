@@ -1,10 +1,10 @@
 //! Packets: a ray in each SIMD lane, walker lanes taking rays to material and across gaps,
 //! each ray starting from its accumulator and ending with it.
 
-use super::locate::LOCATE;
 use super::{Kernel, Start};
 use crate::accel::intervals::{Method, WalkTerms};
 use crate::camera::Ray;
+use crate::raycast::lanes::LOCATE;
 use crate::raycast::lanes::{
     Entry, Evaluated, LeapContext, LeapLanes, PacketContext, PacketLanes, PacketRay, WALKERS, WalkQueue,
 };

@@ -2,10 +2,10 @@
 //! accumulator's floor.
 
 #![allow(clippy::unwrap_used)]
-use super::locate::{LOCATE, Located};
 use super::*;
 use crate::camera::Placement;
 use crate::raycast::lanes::{Batch, HALF};
+use crate::raycast::lanes::{LOCATE, Located};
 use crate::raycast::path::OPAQUE_BELOW;
 use crate::shade::{Light, Material};
 use crate::transfer::OpacityVolume;
@@ -77,7 +77,7 @@ fn located_in_lanes_as_one_at_a_time() {
         for count in 1..=LOCATE {
             for chunk in rays.chunks(count) {
                 // SAFETY: AVX-512 is available (checked above).
-                unsafe { k.locate_lanes(chunk, &mut lanes) };
+                unsafe { crate::raycast::lanes::locate_rays(&k.index_from_scene, k.extent, k.step, chunk, &mut lanes) };
                 for (ray, got) in chunk.iter().zip(&lanes) {
                     let want = k.locate(ray).map(|(k0, k1, line)| (k0, k1, line, Walker::terms(line.d * line.step)));
                     let bits = |l: &Located| {
