@@ -6,7 +6,7 @@
 use anyhow::Result;
 use clap::Args;
 use serde_json::json;
-use voxray_core::raycast::{self, Method, RenderSettings};
+use voxray_core::raycast::{self, Method, RenderSettings, Renderer};
 
 use crate::args::{InputArgs, RenderArgs};
 use crate::progress::Progress;
@@ -49,7 +49,8 @@ fn bound_report(
     json: bool,
     name: &str,
 ) -> Result<()> {
-    let exact = RenderSettings { method: Method::Reference, early_termination: 1.0, ..job.settings };
+    let exact =
+        RenderSettings { renderer: Renderer::RayCaster(Method::Reference), early_termination: 1.0, ..job.settings };
     let scene = session.scene(&exact, &view.lights)?;
     scene.check_work(w, h)?;
     let camera = &view.camera;
@@ -86,7 +87,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
     let (scene_def, mut input, job) = setup::open(&cmd.input, &cmd.render)?;
     let (w, h) = job.size;
     setup::with_threads(job.threads(), || -> Result<()> {
-        let method = job.settings.method;
+        let method = job.settings.method();
         let prep = job.prepare(&mut input.session, method)?;
         if cmd.bound {
             job.prepare(&mut input.session, Method::Reference)?;
@@ -126,7 +127,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         }
         if cmd.json {
             let o = json!({
-                "scene": name, "view": view, "size": w, "width": w, "height": h, "method": job.settings.method.name(),
+                "scene": name, "view": view, "size": w, "width": w, "height": h, "method": job.settings.method().name(),
                 "frames": frames, "ms_median": med, "ms_min": min, "ms_max": max,
                 "samples": mean_samples.round() as u64, "samples_per_ray": mean_samples / rays.max(1) as f64,
                 "threads": threads, "classify_ms": prep.classify_ms, "encode_ms": prep.encode_ms, "encode_cached": prep.cached,
@@ -143,7 +144,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             out!(
                 "{name} {view} {w}×{h} {}: median {med:.1} ms/frame (min {min:.1}, max {max:.1}) over {frames} frames, \
                  {:.0} samples/frame ({:.1}/ray), {threads} threads; classify {:.1} ms, encode {:.1} ms",
-                job.settings.method.name(),
+                job.settings.method().name(),
                 mean_samples,
                 mean_samples / rays.max(1) as f64,
                 prep.classify_ms,

@@ -106,7 +106,7 @@ pub fn run(cmd: CompareCmd) -> Result<()> {
             let o = json!({
                 "scene": name, "size": w, "width": w, "height": h,
                 "method_a": ma.name(), "method_b": mb.name(), "encoder": encoder,
-                "edc_bound": job.edc_bound, "segments": job.settings.segments.name(),
+                "edc_bound": job.edc_bound, "segments": job.settings.ray.segments.name(),
                 "encode_ms": encode_ms, "avg_coherence_distance": avg, "error_percent": err,
                 "filter_ms": pa.filter_ms, "denoise_steps": cmd.render.denoise,
                 "ms_a": a.time_ms, "ms_b": b.time_ms, "speedup_time": speedup_time,

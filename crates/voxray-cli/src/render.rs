@@ -35,7 +35,7 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
     let (w, h) = job.size;
     setup::with_threads(job.threads(), || -> Result<()> {
         let session = &mut input.session;
-        let prep = job.prepare(session, job.settings.method)?;
+        let prep = job.prepare(session, job.settings.method())?;
         let classify_ms = prep.classify_ms;
         let views = job.views_of(session)?;
         let mut frames = Vec::new();
@@ -52,7 +52,7 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
         }
         let threads = rayon::current_num_threads();
         let volume = session.volume();
-        let coding = session.coding(job.settings.method);
+        let coding = session.coding(job.settings.method());
         let occupancy = session.opacity().map_or(0.0, |o| o.occupancy());
         if cmd.json {
             let fr: Vec<_> = frames
@@ -63,7 +63,7 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
             let out = json!({
                 "input": input.label, "format": input.format, "dims": d,
                 "scalar_type": volume.scalar_type().name(),
-                "size": [w, h], "method": job.settings.method.name(), "threads": threads,
+                "size": [w, h], "method": job.settings.method().name(), "threads": threads,
                 "classify_ms": classify_ms, "encode_ms": prep.encode_ms, "encode_cached": prep.cached,
                 "encoding": coding.map(|c| c.stats()),
                 "occupancy": occupancy, "frames": fr,
@@ -79,7 +79,7 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
                 d[1],
                 d[2],
                 volume.scalar_type(),
-                job.settings.method.name()
+                job.settings.method().name()
             )?;
             out!("  classify {classify_ms:9.1} ms   occupancy {:.1} %", occupancy * 100.0)?;
             if let Some(c) = coding {

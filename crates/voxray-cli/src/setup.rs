@@ -7,7 +7,9 @@ use glam::DVec3;
 use voxray::{Preparation, Session};
 use voxray_core::accel::Encoder;
 use voxray_core::camera::{Camera, Placement, Projection};
-use voxray_core::raycast::{self, Interpolation, Method, RenderSettings, Scene, SegmentMode, Simd};
+use voxray_core::raycast::{
+    self, Interpolation, Method, RayCasting, RenderSettings, Renderer, Scene, SegmentMode, Simd,
+};
 use voxray_core::shade::{Light, Material};
 use voxray_core::transfer::{ColorMap, OPAQUE_COLOR, SEMI_COLOR, TransferFunction};
 use voxray_core::volume::pipeline_bytes;
@@ -266,22 +268,24 @@ impl Job {
             background: args.background.unwrap_or(defaults.background),
             gray: args.gray,
             interpolation: if args.nearest { Interpolation::Nearest } else { Interpolation::Trilinear },
-            method: parse_method(args.method.as_deref().unwrap_or("new"))?,
-            segments: match args.segments.as_deref().unwrap_or("loop") {
-                "loop" => SegmentMode::Loop,
-                "integrate" => SegmentMode::Integrate,
-                s => bail!("unknown --segments '{s}'; must be one of: loop, integrate"),
-            },
             simd: match args.simd.as_deref() {
                 None => Simd::Auto,
                 Some(s) => Simd::parse(s)
                     .with_context(|| format!("unknown --simd '{s}'; must be one of: auto, scalar, avx2, avx512"))?,
             },
-            dense_run: args.dense_run.or(defaults.dense_run),
-            shortest_segment: args.shortest_segment.unwrap_or(defaults.shortest_segment),
-            occupancy: !args.no_occupancy,
-            octant_leaps: !args.no_octant_leaps,
-            packets: !args.no_packets,
+            renderer: Renderer::RayCaster(parse_method(args.method.as_deref().unwrap_or("new"))?),
+            ray: RayCasting {
+                segments: match args.segments.as_deref().unwrap_or("loop") {
+                    "loop" => SegmentMode::Loop,
+                    "integrate" => SegmentMode::Integrate,
+                    s => bail!("unknown --segments '{s}'; must be one of: loop, integrate"),
+                },
+                dense_run: args.dense_run.or(defaults.ray.dense_run),
+                shortest_segment: args.shortest_segment.unwrap_or(defaults.ray.shortest_segment),
+                occupancy: !args.no_occupancy,
+                octant_leaps: !args.no_octant_leaps,
+                packets: !args.no_packets,
+            },
         };
         let encoder = parse_encoder(args.encoder.as_deref().unwrap_or("taylor"))?;
         let material = Material::default();
@@ -355,7 +359,8 @@ impl Job {
     /// The session's scene for the job's settings with `method`, lit by `lights`, checked for a
     /// `size` frame.
     pub fn scene<'a>(&self, session: &'a Session, method: Method, lights: &[Light]) -> Result<Scene<'a>> {
-        let scene = session.scene(&RenderSettings { method, ..self.settings }, lights)?;
+        let scene =
+            session.scene(&RenderSettings { renderer: Renderer::RayCaster(method), ..self.settings }, lights)?;
         scene.check_work(self.size.0, self.size.1).context("this render cannot be done as asked")?;
         Ok(scene)
     }

@@ -9,7 +9,7 @@ use voxray_core::Volume;
 use voxray_core::accel::{Coding, Encoder};
 use voxray_core::camera::{Camera, Placement, Projection, orbit_direction};
 use voxray_core::image::error_percent;
-use voxray_core::raycast::{Method, RenderSettings, Scene, render};
+use voxray_core::raycast::{Method, RenderSettings, Renderer, Scene, render};
 use voxray_core::shade::{Light, Material};
 use voxray_core::transfer::{OpacityVolume, TransferFunction, classify};
 use voxray_io::{ReadOptions, load};
@@ -56,7 +56,14 @@ fn leaping_is_bit_exact_and_coherence_stays_within_two_percent_on_real_data() {
         let Some((volume, o)) = classified(file, ramp) else { return };
         let leap = Coding::build(&o, Encoder::None, 0.015);
         let edc = Coding::build(&o, Encoder::Taylor, 0.015);
-        let mk = |method, coding| scene(&volume, &o, coding, RenderSettings { method, ..RenderSettings::default() });
+        let mk = |method, coding| {
+            scene(
+                &volume,
+                &o,
+                coding,
+                RenderSettings { renderer: Renderer::RayCaster(method), ..RenderSettings::default() },
+            )
+        };
         let (reference, old, new) = (mk(Method::Reference, &leap), mk(Method::Old, &leap), mk(Method::New, &edc));
         let cam = camera(&reference);
         let (r, l, n) = (render(&reference, &cam, 96, 96), render(&old, &cam, 96, 96), render(&new, &cam, 96, 96));
@@ -77,7 +84,14 @@ fn every_simd_path_gives_the_scalar_bytes_on_real_data() {
         let Some((volume, o)) = classified(file, ramp) else { return };
         let edc = Coding::build(&o, Encoder::Taylor, 0.015);
         for method in Method::ALL {
-            let mk = |simd| scene(&volume, &o, &edc, RenderSettings { method, simd, ..RenderSettings::default() });
+            let mk = |simd| {
+                scene(
+                    &volume,
+                    &o,
+                    &edc,
+                    RenderSettings { renderer: Renderer::RayCaster(method), simd, ..RenderSettings::default() },
+                )
+            };
             let scalar = mk(Simd::Scalar);
             let cam = camera(&scalar);
             let want = render(&scalar, &cam, 64, 64);

@@ -11,7 +11,9 @@ use voxray_core::accel::intervals::Interval;
 use voxray_core::accel::{Coding, Encoder, MAX_DISTANCE, NON_EMPTY};
 use voxray_core::camera::{Camera, Placement, Projection, Ray, orbit_direction};
 use voxray_core::image::error_percent;
-use voxray_core::raycast::{Kernel, Method, RenderSettings, Scene, SegmentMode, Simd, Stats as RenderStats, render};
+use voxray_core::raycast::{
+    Kernel, Method, RayCasting, RenderSettings, Renderer, Scene, SegmentMode, Simd, Stats as RenderStats, render,
+};
 use voxray_core::shade::{Light, Material};
 use voxray_core::transfer::{OPACITY_ONE, OpacityVolume, VoxelColor, classify};
 use voxray_core::{Volume, phantom};
@@ -38,7 +40,7 @@ fn scene<'a>(o: &'a OpacityVolume, coding: &'a Coding, settings: RenderSettings)
 }
 
 fn settings(method: Method, early_termination: f64) -> RenderSettings {
-    RenderSettings { method, early_termination, ..RenderSettings::default() }
+    RenderSettings { renderer: Renderer::RayCaster(method), early_termination, ..RenderSettings::default() }
 }
 
 fn camera(s: &Scene, az: f64, el: f64, perspective: bool) -> Camera {
@@ -65,7 +67,7 @@ proptest! {
         let o = random_volume([dims.0, dims.1, dims.2], &cells);
         let coding = Coding::build(&o, Encoder::None, 0.015);
         let reference = scene(&o, &coding, settings(Method::Reference, ert));
-        let old = scene(&o, &coding, RenderSettings { dense_run: Some(dense_run), ..settings(Method::Old, ert) });
+        let old = scene(&o, &coding, RenderSettings { ray: RayCasting { dense_run: Some(dense_run), ..RayCasting::default() }, ..settings(Method::Old, ert) });
         let cam = camera(&reference, az, el, perspective);
         let (a, b) = (render(&reference, &cam, 24, 20), render(&old, &cam, 24, 20));
         prop_assert!(a.image == b.image, "leaping changed the image");
@@ -88,7 +90,7 @@ proptest! {
         let stats = *runs.stats();
         let single = Coding::from_parts(o.dims(), flat, Encoder::None, 0.015, stats).unwrap();
         let settings =
-            RenderSettings { method: Method::Old, early_termination: 1.0, step, dense_run: Some(1), ..RenderSettings::default() };
+            RenderSettings { renderer: Renderer::RayCaster(Method::Old), early_termination: 1.0, step, ray: RayCasting { dense_run: Some(1), ..RayCasting::default() }, ..RenderSettings::default() };
         let (a, b) = (scene(&o, &runs, settings), scene(&o, &single, settings));
         let cam = camera(&a, az, el, perspective);
         let (a, b) = (render(&a, &cam, 24, 20), render(&b, &cam, 24, 20));
@@ -128,7 +130,7 @@ proptest! {
     ) {
         let o = random_volume([dims.0, dims.1, dims.2], &cells);
         let coding = Coding::build(&o, Encoder::Taylor, 0.015);
-        let s = scene(&o, &coding, RenderSettings { dense_run: Some(dense_run), shortest_segment, ..settings(method, 1.0) });
+        let s = scene(&o, &coding, RenderSettings { ray: RayCasting { dense_run: Some(dense_run), shortest_segment, ..RayCasting::default() }, ..settings(method, 1.0) });
         let cam = camera(&s, az, el, true);
         let kernel = Kernel::new(&s);
         for (px, py) in (0..9).flat_map(|y| (0..9).map(move |x| (x, y))) {
@@ -199,7 +201,7 @@ proptest! {
         let coding = Coding::build(&o, Encoder::Taylor, 0.015);
         let method = if new { Method::New } else { Method::Old };
         let on = scene(&o, &coding, settings(method, ert));
-        let off = scene(&o, &coding, RenderSettings { occupancy: false, ..settings(method, ert) });
+        let off = scene(&o, &coding, RenderSettings { ray: RayCasting { occupancy: false, ..RayCasting::default() }, ..settings(method, ert) });
         let p = if perspective { Projection::Perspective { fov_y_deg: 30.0 } } else { Projection::Orthographic { height: 1.0 } };
         let cam = Camera::orbit(on.center(), on.radius(), az, el, zoom, p);
         let (a, b) = (render(&on, &cam, 120, 100), render(&off, &cam, 120, 100));
@@ -228,7 +230,7 @@ proptest! {
         let coding = Coding::build(&o, Encoder::Taylor, 0.015);
         let method = if new { Method::New } else { Method::Old };
         let on = scene(&o, &coding, RenderSettings { simd, ..settings(method, ert) });
-        let off = scene(&o, &coding, RenderSettings { simd, octant_leaps: false, ..settings(method, ert) });
+        let off = scene(&o, &coding, RenderSettings { simd, ray: RayCasting { octant_leaps: false, ..RayCasting::default() }, ..settings(method, ert) });
         let p = if perspective { Projection::Perspective { fov_y_deg: 50.0 } } else { Projection::Orthographic { height: 1.0 } };
         let cam = Camera::orbit(on.center(), on.radius(), az, el, zoom, p);
         let (a, b) = (render(&on, &cam, 60, 50), render(&off, &cam, 60, 50));
@@ -249,7 +251,14 @@ fn octant_leaps_take_fewer_fetches() {
     for method in [Method::Old, Method::New] {
         for (az, el) in [(30.0, 20.0), (120.0, 35.0), (210.0, -25.0), (300.0, -40.0)] {
             let on = scene(&o, &coding, settings(method, 0.95));
-            let off = scene(&o, &coding, RenderSettings { octant_leaps: false, ..settings(method, 0.95) });
+            let off = scene(
+                &o,
+                &coding,
+                RenderSettings {
+                    ray: RayCasting { octant_leaps: false, ..RayCasting::default() },
+                    ..settings(method, 0.95)
+                },
+            );
             let cam = camera(&on, az, el, true);
             let (a, b) = (render(&on, &cam, 64, 64), render(&off, &cam, 64, 64));
             assert_eq!(a.image, b.image);
@@ -272,7 +281,11 @@ fn the_occupancy_footprint_leaves_out_rays_that_meet_nothing() {
     let coding = Coding::build(&o, Encoder::Taylor, 0.015);
     for method in [Method::Old, Method::New] {
         let on = scene(&o, &coding, settings(method, 0.95));
-        let off = scene(&o, &coding, RenderSettings { occupancy: false, ..settings(method, 0.95) });
+        let off = scene(
+            &o,
+            &coding,
+            RenderSettings { ray: RayCasting { occupancy: false, ..RayCasting::default() }, ..settings(method, 0.95) },
+        );
         let cam = camera(&on, 30.0, 20.0, true);
         let (a, b) = (render(&on, &cam, 64, 64), render(&off, &cam, 64, 64));
         assert_eq!(a.image, b.image);
@@ -459,7 +472,11 @@ fn coherent_rendering_error_vanishes_with_the_bound_and_grows_with_it() {
     for bound in [1e-7, 0.005, 0.015] {
         let coding = Coding::build(&o, Encoder::Taylor, bound);
         for segments in [SegmentMode::Loop, SegmentMode::Integrate] {
-            let s = scene(&o, &coding, RenderSettings { segments, ..settings(Method::New, 1.0) });
+            let s = scene(
+                &o,
+                &coding,
+                RenderSettings { ray: RayCasting { segments, ..RayCasting::default() }, ..settings(Method::New, 1.0) },
+            );
             let f = render(&s, &cam, 64, 64);
             let err = error_percent(&reference.image, &f.image);
             if bound < 1e-6 {
@@ -490,7 +507,14 @@ fn segments_span_the_fewest_samples_asked_for() {
         let coding = Coding::build(o, Encoder::Taylor, 0.05);
         let mut segments = Vec::new();
         for m in [2, 4, 6] {
-            let s = scene(o, &coding, RenderSettings { shortest_segment: m, ..settings(Method::New, 1.0) });
+            let s = scene(
+                o,
+                &coding,
+                RenderSettings {
+                    ray: RayCasting { shortest_segment: m, ..RayCasting::default() },
+                    ..settings(Method::New, 1.0)
+                },
+            );
             let cam = camera(&s, 30.0, 20.0, true);
             segments.push(render(&s, &cam, 40, 40).stats.segments);
             let kernel = Kernel::new(&s);
@@ -518,7 +542,13 @@ fn segment_integration_matches_the_sub_sample_loop() {
     let v = phantom::shepp_logan(64);
     let o = classify(&v, &phantom::default_transfer());
     let coding = Coding::build(&o, Encoder::Taylor, 0.015);
-    let mk = |segments| scene(&o, &coding, RenderSettings { segments, ..settings(Method::New, 0.95) });
+    let mk = |segments| {
+        scene(
+            &o,
+            &coding,
+            RenderSettings { ray: RayCasting { segments, ..RayCasting::default() }, ..settings(Method::New, 0.95) },
+        )
+    };
     let (l, i) = (mk(SegmentMode::Loop), mk(SegmentMode::Integrate));
     let cam = camera(&l, 30.0, 20.0, true);
     let (a, b) = (render(&l, &cam, 64, 64), render(&i, &cam, 64, 64));

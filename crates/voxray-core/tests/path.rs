@@ -11,7 +11,7 @@ use voxray_core::accel::intervals::Interval;
 use voxray_core::accel::{Coding, Encoder};
 use voxray_core::camera::{Camera, Placement, Projection, orbit_direction};
 use voxray_core::raycast::{
-    Accumulator, Kernel, MarchScratch, Method, Piece, RenderSettings, Scene, Simd, Stats, render,
+    Accumulator, Kernel, MarchScratch, Method, Piece, RayCasting, RenderSettings, Renderer, Scene, Simd, Stats, render,
 };
 use voxray_core::shade::{Light, Material};
 use voxray_core::transfer::{OpacityVolume, VoxelColor, classify};
@@ -71,7 +71,13 @@ fn a_path_of_pieces_gives_the_bytes_of_the_straight_ray_on_every_path() {
     for method in Method::ALL {
         for ert in [0.95, 1.0] {
             for (name, simd, packets) in paths() {
-                let settings = RenderSettings { method, early_termination: ert, simd, packets, ..Default::default() };
+                let settings = RenderSettings {
+                    renderer: Renderer::RayCaster(method),
+                    early_termination: ert,
+                    simd,
+                    ray: RayCasting { packets, ..RayCasting::default() },
+                    ..Default::default()
+                };
                 let scene = Scene::new(
                     &opacity,
                     Some(&coding),
@@ -157,7 +163,7 @@ fn marching_in_two_calls_is_marching_in_one() {
     let v = phantom::shepp_logan(32);
     let opacity = classify(&v, &phantom::default_transfer());
     let coding = Coding::build(&opacity, Encoder::Taylor, 0.015);
-    let settings = RenderSettings { method: Method::Old, ..Default::default() };
+    let settings = RenderSettings { renderer: Renderer::RayCaster(Method::Old), ..Default::default() };
     let scene =
         Scene::new(&opacity, Some(&coding), &v.geometry(), &Placement::default(), &[], &Material::default(), settings)
             .unwrap();
@@ -223,7 +229,7 @@ proptest! {
         let coding = Coding::build(&opacity, Encoder::Taylor, 0.015);
         let v = Volume::from_scalars(dims, Scalars::U8(vec![0; n])).unwrap();
         let method = if new { Method::New } else { Method::Old };
-        let settings = RenderSettings { method, ..Default::default() };
+        let settings = RenderSettings { renderer: Renderer::RayCaster(method), ..Default::default() };
         let scene = Scene::new(&opacity, Some(&coding), &v.geometry(), &Placement::default(), &[], &Material::default(), settings)
             .unwrap();
         let kernel = Kernel::new(&scene);
@@ -265,7 +271,12 @@ fn rendering_paths_of_pieces_gives_the_render() {
     let never = std::sync::atomic::AtomicBool::new(false);
     for (name, simd, packets) in paths() {
         for method in [Method::Reference, Method::Old] {
-            let settings = RenderSettings { method, simd, packets, ..Default::default() };
+            let settings = RenderSettings {
+                renderer: Renderer::RayCaster(method),
+                simd,
+                ray: RayCasting { packets, ..RayCasting::default() },
+                ..Default::default()
+            };
             let scene = Scene::new(
                 &opacity,
                 Some(&coding),

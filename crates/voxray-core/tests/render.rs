@@ -310,7 +310,7 @@ fn placing_the_volume_in_the_scene_moves_what_the_camera_sees() {
 #[test]
 fn scenes_whose_parts_disagree_are_errors_not_panics() {
     use voxray_core::accel::{Coding, Encoder};
-    use voxray_core::raycast::{Method, RenderError};
+    use voxray_core::raycast::{Method, RenderError, Renderer};
     let v = phantom::shepp_logan(8);
     let o = classify(&v, &phantom::default_transfer());
     let other = phantom::shepp_logan(9);
@@ -320,12 +320,12 @@ fn scenes_whose_parts_disagree_are_errors_not_panics() {
     assert!(matches!(e, Err(RenderError::Mismatch { what: "the geometry", .. })), "{:?}", e.err());
     // A coding of other dims (once an assert in Scene::with_coding).
     let wrong = Coding::build(&classify(&other, &phantom::default_transfer()), Encoder::None, 0.015);
-    let old = RenderSettings { method: Method::Old, ..RenderSettings::reference() };
+    let old = RenderSettings { renderer: Renderer::RayCaster(Method::Old), ..RenderSettings::reference() };
     let e = Scene::new(&o, Some(&wrong), &v.geometry(), &place, &[], &mat, old);
     assert!(matches!(e, Err(RenderError::Mismatch { what: "the coding array", .. })), "{:?}", e.err());
     // Method old or new without a coding (once an assert in Kernel::new, at render time).
     for method in [Method::Old, Method::New] {
-        let s = RenderSettings { method, ..RenderSettings::reference() };
+        let s = RenderSettings { renderer: Renderer::RayCaster(method), ..RenderSettings::reference() };
         let e = Scene::new(&o, None, &v.geometry(), &place, &[], &mat, s);
         assert!(matches!(e, Err(RenderError::Unprepared(_))), "{method:?}: {:?}", e.err());
     }

@@ -10,7 +10,7 @@
 use proptest::prelude::*;
 use voxray_core::accel::{Coding, Encoder};
 use voxray_core::camera::{Camera, Placement, Projection, orbit_direction};
-use voxray_core::raycast::{Frame, Kernel, Method, RenderSettings, Scene, Simd, render};
+use voxray_core::raycast::{Frame, Kernel, Method, RayCasting, RenderSettings, Renderer, Scene, Simd, render};
 use voxray_core::shade::{Light, Material};
 use voxray_core::transfer::{OpacityVolume, VoxelColor, classify};
 use voxray_core::{Scalars, Volume, phantom};
@@ -72,7 +72,13 @@ impl Case {
         let scalar = self.render(RenderSettings { simd: Simd::Scalar, ..base }, az, el, perspective, size);
         let mut packet_fetches = None;
         for (simd, packets) in simd_paths().into_iter().flat_map(|s| [(s, true), (s, false)]) {
-            let f = self.render(RenderSettings { simd, packets, ..base }, az, el, perspective, size);
+            let f = self.render(
+                RenderSettings { simd, ray: RayCasting { packets, ..base.ray }, ..base },
+                az,
+                el,
+                perspective,
+                size,
+            );
             let name = format!("{}{}", simd.name(), if packets { "" } else { " (batches)" });
             prop_assert!(f.image == scalar.image, "{name} image differs from scalar");
             // Time, and what the batched walk does ahead of an early termination, differ by path;
@@ -131,7 +137,7 @@ proptest! {
     ) {
         let case = random_case([dims.0, dims.1, dims.2], &cells, per_voxel, point_light, shininess);
         let base =
-            RenderSettings { method, early_termination: ert, step, dense_run: Some(dense_run), shortest_segment, ..RenderSettings::default() };
+            RenderSettings { renderer: Renderer::RayCaster(method), early_termination: ert, step, ray: RayCasting { dense_run: Some(dense_run), shortest_segment, ..RayCasting::default() }, ..RenderSettings::default() };
         case.check(base, az, el, perspective)?;
     }
 }
@@ -144,10 +150,10 @@ proptest! {
 fn a_batch_filled_inside_a_dense_run_continues_it() {
     let case = random_case([11, 13, 13], &[0, 0, 0, 0, 0, 0, 0, 1, 0], false, false, 20.0);
     let base = RenderSettings {
-        method: Method::Old,
+        renderer: Renderer::RayCaster(Method::Old),
         early_termination: 1.0,
         step: 0.5,
-        dense_run: Some(1),
+        ray: RayCasting { dense_run: Some(1), ..RayCasting::default() },
         ..RenderSettings::default()
     };
     case.check(base, 140.05475695632984, 31.78594373375761, false).unwrap();
@@ -164,7 +170,11 @@ fn every_simd_path_gives_the_scalar_bytes_on_the_phantom() {
     for method in Method::ALL {
         for ert in [0.95, 1.0] {
             for (az, el) in [(30.0, 20.0), (200.0, -45.0)] {
-                let base = RenderSettings { method, early_termination: ert, ..RenderSettings::default() };
+                let base = RenderSettings {
+                    renderer: Renderer::RayCaster(method),
+                    early_termination: ert,
+                    ..RenderSettings::default()
+                };
                 case.check(base, az, el, az > 100.0).unwrap();
             }
         }
@@ -177,7 +187,7 @@ fn the_kernel_takes_the_path_it_is_given() {
     let case = random_case([8, 8, 8], &[0, 30000], false, false, 20.0);
     let v = Volume::from_scalars([8, 8, 8], Scalars::U8(vec![0; 512])).unwrap();
     for simd in [Simd::Scalar, Simd::Avx2, Simd::Avx512] {
-        let settings = RenderSettings { simd, method: Method::Old, ..RenderSettings::default() };
+        let settings = RenderSettings { simd, renderer: Renderer::RayCaster(Method::Old), ..RenderSettings::default() };
         let scene = Scene::new(
             &case.opacity,
             Some(&case.coding),
@@ -224,7 +234,11 @@ fn rays_that_terminate_at_once_share_evaluations() {
     let case = random_case(dims, &cells, false, true, 20.0);
     for method in Method::ALL {
         for perspective in [false, true] {
-            let base = RenderSettings { method, early_termination: 0.5, ..RenderSettings::default() };
+            let base = RenderSettings {
+                renderer: Renderer::RayCaster(method),
+                early_termination: 0.5,
+                ..RenderSettings::default()
+            };
             case.check(base, 30.0, 20.0, perspective).unwrap();
             for simd in simd_paths() {
                 let f = case.render(RenderSettings { simd, ..base }, 30.0, 20.0, perspective, (48, 48));
@@ -272,9 +286,9 @@ fn prepared_segments_give_the_scalar_bytes() {
             [(1.0, 30.0, 20.0, true), (0.95, 200.0, -35.0, false), (0.5, 95.0, 60.0, true)]
         {
             let base = RenderSettings {
-                method: Method::New,
+                renderer: Renderer::RayCaster(Method::New),
                 early_termination: ert,
-                shortest_segment: shortest,
+                ray: RayCasting { shortest_segment: shortest, ..RayCasting::default() },
                 ..RenderSettings::default()
             };
             case.check(base, az, el, perspective).unwrap();
@@ -300,9 +314,9 @@ fn codes_read_ahead_give_the_scalar_bytes() {
     let mut segments = 0;
     for (az, el, perspective) in [(30.0, 20.0, true), (200.0, -35.0, false), (95.0, 60.0, true), (0.0, 0.0, false)] {
         let base = RenderSettings {
-            method: Method::New,
+            renderer: Renderer::RayCaster(Method::New),
             early_termination: 1.0,
-            shortest_segment: 2,
+            ray: RayCasting { shortest_segment: 2, ..RayCasting::default() },
             ..RenderSettings::default()
         };
         case.check(base, az, el, perspective).unwrap();

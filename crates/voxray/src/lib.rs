@@ -16,7 +16,7 @@
 //! let mut session = Session::phantom(32);
 //! let (center, radius) = session.bounds();
 //! let camera = Camera::orbit(center, radius, 30.0, 20.0, 1.5, Projection::Perspective { fov_y_deg: 30.0 });
-//! let settings = RenderSettings { method: Method::New, ..RenderSettings::default() };
+//! let settings = RenderSettings::with_method(Method::New);
 //! let frame = session.render(&camera, &settings, (64, 64), &Cancel::new()).unwrap();
 //! assert_eq!(frame.stats.rays, 64 * 64);
 //! ```

@@ -330,17 +330,17 @@ impl Session {
     }
 
     /// The prepared scene for `settings` lit by `lights`, for callers that render it themselves
-    /// (timing loops, the resampling bound): [`Session::prepare`] for `settings.method` must have
+    /// (timing loops, the resampling bound): [`Session::prepare`] for `settings.method()` must have
     /// run since the last change.
     pub fn scene(&self, settings: &RenderSettings, lights: &[Light]) -> Result<Scene<'_>, Error> {
         settings.validate()?;
-        let (opacity, coding) = match (&self.opacity, self.encoder_for(settings.method)) {
+        let (opacity, coding) = match (&self.opacity, self.encoder_for(settings.method())) {
             (Some(o), None) => (o, None),
-            (Some(o), Some(_)) => match self.coding(settings.method) {
+            (Some(o), Some(_)) => match self.coding(settings.method()) {
                 Some(c) => (o, Some(c)),
-                None => return Err(Error::Render(unprepared(settings.method))),
+                None => return Err(Error::Render(unprepared(settings.method()))),
             },
-            (None, _) => return Err(Error::Render(unprepared(settings.method))),
+            (None, _) => return Err(Error::Render(unprepared(settings.method()))),
         };
         Ok(Scene::new(
             opacity,
@@ -384,7 +384,7 @@ impl Session {
             }));
         }
         raycast::validate_camera(camera)?;
-        self.prepare(settings.method)?;
+        self.prepare(settings.method())?;
         let scene = self.scene(settings, &self.lights)?;
         scene.check_work(width, height)?;
         raycast::render_cancellable(&scene, camera, width, height, progress, &cancel.0).ok_or(Error::Cancelled)

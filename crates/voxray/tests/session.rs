@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use voxray::core::camera::{Camera, Placement, Projection};
 use voxray::core::filter::Diffusion;
-use voxray::core::raycast::{self, Method, RenderError, RenderSettings};
+use voxray::core::raycast::{self, Method, RayCasting, RenderError, RenderSettings, Renderer};
 use voxray::core::transfer::TransferFunction;
 use voxray::core::{accel::Encoder, phantom, transfer};
 use voxray::{Cancel, Error, Session};
@@ -18,7 +18,7 @@ fn camera(s: &Session) -> Camera {
 }
 
 fn settings(method: Method) -> RenderSettings {
-    RenderSettings { method, ..RenderSettings::default() }
+    RenderSettings { renderer: Renderer::RayCaster(method), ..RenderSettings::default() }
 }
 
 fn bytes(f: &voxray::Frame) -> Vec<u8> {
@@ -134,7 +134,10 @@ fn every_misconfiguration_is_an_error() {
         RenderSettings { reference_step: 0.0, ..RenderSettings::default() },
         RenderSettings { early_termination: 2.0, ..RenderSettings::default() },
         RenderSettings { background: [2.0, 0.0, 0.0], ..RenderSettings::default() },
-        RenderSettings { shortest_segment: 1, ..RenderSettings::default() },
+        RenderSettings {
+            ray: RayCasting { shortest_segment: 1, ..RayCasting::default() },
+            ..RenderSettings::default()
+        },
     ];
     for b in bad {
         assert!(matches!(s.render(&cam, &b, (8, 8), &Cancel::new()), Err(Error::Render(_))), "{b:?}");

@@ -87,7 +87,8 @@ pub(super) fn convex_hull(mut points: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
 pub(super) fn occupancy(scene: &Scene, pixels: &PixelRays, width: usize, height: usize) -> Option<Occupied> {
     const PAD: f64 = 0.5;
     const MARGIN: f64 = 1.0;
-    let coding = scene.coding.filter(|_| scene.settings.method != Method::Reference && scene.settings.occupancy)?;
+    let coding =
+        scene.coding.filter(|_| scene.settings.method() != Method::Reference && scene.settings.ray.occupancy)?;
     let blocks = coding.blocks();
     let dims = scene.opacity.dims();
     let (m, offset) = scene.scene_from_index;

@@ -17,7 +17,8 @@ pub use march::{Kernel, MarchScratch, OpacityCorrection};
 pub use path::{Accumulator, OPAQUE_BELOW, Piece};
 pub use settings::{
     BATCH_DENSE_RUN, DEFAULT_SHORTEST_SEGMENT, FOV_RANGE, MAX_SAMPLES_PER_FRAME, MAX_SAMPLES_PER_RAY, PACKET_DENSE_RUN,
-    RenderError, RenderSettings, SCALE_RANGE, STEP_RANGE, SegmentMode, validate_camera, validate_placement,
+    RayCasting, RenderError, RenderSettings, Renderer, SCALE_RANGE, STEP_RANGE, SegmentMode, validate_camera,
+    validate_placement,
 };
 
 use footprint::{Occupied, footprint, occupancy};
@@ -192,8 +193,8 @@ impl<'a> Scene<'a> {
                     opacity: opacity.dims(),
                 });
             }
-            None if settings.method != Method::Reference => {
-                return Err(RenderError::Unprepared(settings.method.name()));
+            None if settings.method() != Method::Reference => {
+                return Err(RenderError::Unprepared(settings.method().name()));
             }
             _ => {}
         }
@@ -583,8 +584,12 @@ mod tests {
         let v = crate::Volume::from_scalars(dims, crate::Scalars::U8(vec![0; n])).unwrap();
         let lights = [Light::Directional { towards: [0.3, 0.5, 0.8], color: [1.0; 3] }];
         for simd in [Simd::Scalar, Simd::Avx2, Simd::Avx512] {
-            let settings =
-                RenderSettings { method: Method::Reference, early_termination: 1.0, simd, ..Default::default() };
+            let settings = RenderSettings {
+                renderer: Renderer::RayCaster(Method::Reference),
+                early_termination: 1.0,
+                simd,
+                ..Default::default()
+            };
             let scene =
                 Scene::new(&o, None, &v.geometry(), &Placement::default(), &lights, &Material::default(), settings)
                     .unwrap();

@@ -5,7 +5,8 @@ use serde::{Deserialize, Serialize};
 use super::{Interpolation, Method, Simd, march};
 use crate::camera::{Camera, Placement};
 
-/// Settings of one render (SPEC §1).
+/// Settings of one render (SPEC §1): what every renderer takes, the renderer, and what the ray
+/// caster alone takes.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RenderSettings {
     /// Sample distance Δs in voxels (default 0.5, the seed's `subSampleNums = 2`).
@@ -20,13 +21,44 @@ pub struct RenderSettings {
     pub gray: bool,
     /// Reconstruction filter.
     pub interpolation: Interpolation,
-    /// Which samples are taken (SPEC §6).
-    pub method: Method,
-    /// How coherent segments are composited (method `new`).
-    pub segments: SegmentMode,
     /// Which SIMD lanes sample (every path gives the same image bytes).
     #[serde(default)]
     pub simd: Simd,
+    /// Which renderer makes the image (in JSON: `"method": "new"`).
+    #[serde(rename = "method")]
+    pub renderer: Renderer,
+    /// What the ray caster alone takes (in JSON: beside the shared settings).
+    #[serde(flatten)]
+    pub ray: RayCasting,
+}
+
+/// The renderer a render takes. Every renderer renders a scene with the shared settings; each
+/// variant carries what it alone chooses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Renderer {
+    /// The ray caster, cutting rays into intervals by `Method` (SPEC §6).
+    RayCaster(Method),
+}
+
+impl Renderer {
+    /// Name as the command line spells it (a ray caster's: its method's).
+    pub fn name(self) -> &'static str {
+        match self {
+            Renderer::RayCaster(m) => m.name(),
+        }
+    }
+    /// Parses a command-line name.
+    pub fn parse(s: &str) -> Option<Renderer> {
+        Method::parse(s).map(Renderer::RayCaster)
+    }
+}
+
+/// What the ray caster alone takes: how its walk cuts rays and which fast paths cast them.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RayCasting {
+    /// How coherent segments are composited (method `new`).
+    pub segments: SegmentMode,
     /// Ordinary samples the accelerated walk takes, at least, where a code gives an ordinary step
     /// (1 is the dissertation's walk, a code read per ordinary sample). Exact samples, so `old`
     /// stays bit-identical to `reference` for any value; `new` takes fewer segments the longer the
@@ -57,6 +89,20 @@ pub struct RenderSettings {
     /// of two or three samples cost more than they save.
     #[serde(default = "default_shortest_segment")]
     pub shortest_segment: u32,
+}
+
+impl Default for RayCasting {
+    /// Coherent segments by loop, packets, octant leaps and occupancy on, the walk's own runs.
+    fn default() -> Self {
+        RayCasting {
+            segments: SegmentMode::Loop,
+            dense_run: None,
+            occupancy: true,
+            octant_leaps: true,
+            packets: true,
+            shortest_segment: DEFAULT_SHORTEST_SEGMENT,
+        }
+    }
 }
 
 /// The minimum run where rays are cast in packets: a lane
@@ -103,14 +149,14 @@ impl SegmentMode {
 }
 
 impl RenderSettings {
-    /// The minimum ordinary run the walk takes: [`RenderSettings::dense_run`] where set, else
+    /// The minimum ordinary run the walk takes: [`RayCasting::dense_run`] where set, else
     /// [`PACKET_DENSE_RUN`] where the opacity correction's exponent (step / reference step) is ½ or
     /// 1, the cases the packets weigh, and [`BATCH_DENSE_RUN`] for any other. The choice follows the
-    /// settings only, not the SIMD path nor [`RenderSettings::packets`], so that every path renders
+    /// settings only, not the SIMD path nor [`RayCasting::packets`], so that every path renders
     /// the same bytes.
     pub fn minimum_run(&self) -> u32 {
         let packets = march::OpacityCorrection::new(self.step, self.reference_step).lanes_weigh().is_some();
-        self.dense_run.unwrap_or(if packets { PACKET_DENSE_RUN } else { BATCH_DENSE_RUN })
+        self.ray.dense_run.unwrap_or(if packets { PACKET_DENSE_RUN } else { BATCH_DENSE_RUN })
     }
 }
 
@@ -223,8 +269,8 @@ impl RenderSettings {
         for c in self.background {
             in_range("a background channel", c, (0.0, 1.0))?;
         }
-        in_range("the shortest segment (samples)", f64::from(self.shortest_segment), (2.0, 4096.0))?;
-        if let Some(run) = self.dense_run {
+        in_range("the shortest segment (samples)", f64::from(self.ray.shortest_segment), (2.0, 4096.0))?;
+        if let Some(run) = self.ray.dense_run {
             in_range("the dense run (samples)", f64::from(run), (1.0, 4096.0))?;
         }
         Ok(())
@@ -269,7 +315,19 @@ pub fn validate_placement(placement: &Placement) -> Result<(), RenderError> {
 impl RenderSettings {
     /// The defaults with method `reference`: every sample taken, no coding needed.
     pub fn reference() -> RenderSettings {
-        RenderSettings { method: Method::Reference, ..RenderSettings::default() }
+        RenderSettings::with_method(Method::Reference)
+    }
+
+    /// The defaults with the ray caster's method `method`.
+    pub fn with_method(method: Method) -> RenderSettings {
+        RenderSettings { renderer: Renderer::RayCaster(method), ..RenderSettings::default() }
+    }
+
+    /// The ray caster's method (every renderer so far is the ray caster).
+    pub fn method(&self) -> Method {
+        match self.renderer {
+            Renderer::RayCaster(m) => m,
+        }
     }
 }
 
@@ -284,14 +342,9 @@ impl Default for RenderSettings {
             background: [0.0; 3],
             gray: false,
             interpolation: Interpolation::Trilinear,
-            method: Method::New,
-            segments: SegmentMode::Loop,
             simd: Simd::Auto,
-            dense_run: None,
-            occupancy: true,
-            octant_leaps: true,
-            packets: true,
-            shortest_segment: DEFAULT_SHORTEST_SEGMENT,
+            renderer: Renderer::RayCaster(Method::New),
+            ray: RayCasting::default(),
         }
     }
 }
@@ -310,12 +363,16 @@ mod tests {
         assert_eq!(RenderSettings { step: 1.0, ..s }.minimum_run(), PACKET_DENSE_RUN);
         assert_eq!(RenderSettings { step: 0.25, ..s }.minimum_run(), BATCH_DENSE_RUN);
         assert_eq!(RenderSettings { step: 0.8, reference_step: 1.6, ..s }.minimum_run(), PACKET_DENSE_RUN);
-        assert_eq!(RenderSettings { step: 0.25, dense_run: Some(3), ..s }.minimum_run(), 3);
+        assert_eq!(
+            RenderSettings { step: 0.25, ray: RayCasting { dense_run: Some(3), ..s.ray }, ..s }.minimum_run(),
+            3
+        );
         let mut json = serde_json::to_value(s).unwrap();
         assert_eq!(json["dense_run"], serde_json::Value::Null);
+        assert_eq!(json["method"], "new", "the renderer is the method in JSON");
         json["dense_run"] = 8.into();
         assert_eq!(serde_json::from_value::<RenderSettings>(json.clone()).unwrap().minimum_run(), 8);
         json.as_object_mut().unwrap().remove("dense_run");
-        assert_eq!(serde_json::from_value::<RenderSettings>(json).unwrap().dense_run, None);
+        assert_eq!(serde_json::from_value::<RenderSettings>(json).unwrap().ray.dense_run, None);
     }
 }

@@ -129,9 +129,9 @@ impl<'a> Kernel<'a> {
         let s = &scene.settings;
         let codes = scene.coding.map(|c| c.bricked());
         assert!(
-            codes.is_some() || s.method == Method::Reference,
+            codes.is_some() || s.method() == Method::Reference,
             "method {} needs a coding array (Scene::new checks it)",
-            s.method.name()
+            s.method().name()
         );
         // The lanes where the CPU and the scene allow them; the scalar path otherwise.
         let lanes = match s.simd.resolve() {
@@ -140,7 +140,7 @@ impl<'a> Kernel<'a> {
         };
         let simd = if lanes.is_some() { s.simd.resolve() } else { Simd::Scalar };
         // Walkers in lanes for the accelerated methods, where the codes fit 32-bit offsets.
-        let leap = match (s.method, codes, &lanes) {
+        let leap = match (s.method(), codes, &lanes) {
             (Method::Old | Method::New, Some((codes, bricks)), Some(_)) if codes.len() < i32::MAX as usize / 2 => {
                 let (row, slice) = bricks.strides();
                 Some(LeapContext {
@@ -155,17 +155,17 @@ impl<'a> Kernel<'a> {
             _ => None,
         };
         let correction = OpacityCorrection::new(s.step, s.reference_step);
-        let coherent = s.method == Method::New && scene.coding.is_some_and(|c| c.encoder() != Encoder::None);
+        let coherent = s.method() == Method::New && scene.coding.is_some_and(|c| c.encoder() != Encoder::None);
         let mut kernel = Kernel {
             sampler: Sampler::new(scene.opacity, s.interpolation),
             shader: &scene.shader,
             codes,
-            octants: scene.coding.filter(|_| s.octant_leaps && matches!(s.method, Method::Old | Method::New)),
+            octants: scene.coding.filter(|_| s.ray.octant_leaps && matches!(s.method(), Method::Old | Method::New)),
             dims: d,
-            method: s.method,
-            segments_from: coherent.then_some(s.shortest_segment),
+            method: s.method(),
+            segments_from: coherent.then_some(s.ray.shortest_segment),
             dense_run: s.minimum_run(),
-            segments: s.segments,
+            segments: s.ray.segments,
             by_opacity: matches!(scene.opacity.color(), crate::transfer::VoxelColor::ByOpacity { .. }),
             index_from_scene: scene.index_from_scene,
             gradient_to_scene: scene.gradient_to_scene,
@@ -178,14 +178,14 @@ impl<'a> Kernel<'a> {
             join: lanes.is_some() && simd == Simd::Avx512,
             weigh: lanes.as_ref().and(correction.lanes_weigh()),
             seg_tint: match (&lanes, correction.lanes_weigh()) {
-                (Some(ctx), Some(_)) if s.segments == SegmentMode::Loop && s.method == Method::New => ctx.tint,
+                (Some(ctx), Some(_)) if s.ray.segments == SegmentMode::Loop && s.method() == Method::New => ctx.tint,
                 _ => None,
             },
             lanes,
             leap,
             packet: None,
         };
-        kernel.packet = kernel.packet_context().filter(|_| s.packets);
+        kernel.packet = kernel.packet_context().filter(|_| s.ray.packets);
         kernel
     }
 
