@@ -130,9 +130,9 @@ pub struct Walker<'a> {
 impl<'a> Walker<'a> {
     /// A walker for a ray whose index-space displacement per sample is `step_in_index`.
     /// `segments_from` turns on `Coherent` intervals (method `new`) that span at least that many
-    /// samples ([`crate::raycast::RenderSettings::shortest_segment`]; 2 at the fewest); `run` (at
+    /// samples ([`crate::raycast::RayCasting::shortest_segment`]; 2 at the fewest); `run` (at
     /// least 1) is the fewest ordinary samples a fetch that gives an ordinary step takes
-    /// ([`crate::raycast::RenderSettings::dense_run`]).
+    /// ([`crate::raycast::RayCasting::dense_run`]).
     /// `codes` is the coding array in `bricks` layout ([`super::Coding::bricked`]).
     pub fn new(
         codes: &'a [u8],

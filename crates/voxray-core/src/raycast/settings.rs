@@ -115,7 +115,7 @@ pub const PACKET_DENSE_RUN: u32 = 1;
 /// planned in turn there, and shorter runs plan more of them.
 pub const BATCH_DENSE_RUN: u32 = 8;
 
-/// [`RenderSettings::shortest_segment`]'s default.
+/// [`RayCasting::shortest_segment`]'s default.
 pub const DEFAULT_SHORTEST_SEGMENT: u32 = 4;
 
 fn default_shortest_segment() -> u32 {

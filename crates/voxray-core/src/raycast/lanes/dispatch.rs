@@ -1,6 +1,6 @@
 //! Which instruction set the lanes use, and the entry points the kernel calls: each runs the AVX2
-//! or AVX-512 implementation of a resolved [`Simd`] path, or returns false, doing nothing, where
-//! that path is not compiled in.
+//! or AVX-512 implementation of a [`LanePath`], a token that only detection makes, so holding one
+//! proves that the running CPU has the instructions.
 
 use serde::{Deserialize, Serialize};
 
@@ -65,36 +65,84 @@ impl Simd {
     }
 }
 
-/// Evaluates `batch` with `simd` (a resolved, available, non-scalar path). Returns false, computing
-/// nothing, when the path is not compiled in.
-/// Each sample is seen along its line's direction (the view vector is `−d_scene`).
-pub(crate) fn evaluate(simd: Simd, ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) -> bool {
-    match simd {
-        #[cfg(target_arch = "x86_64")]
-        Simd::Avx2 => {
-            // SAFETY: `simd` was resolved against the running CPU's features.
-            unsafe { avx2::evaluate(ctx, batch, out) };
-            true
+/// Proof that the running CPU has an instruction set: made only here, by detection.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Detected(());
+
+/// A SIMD path the running CPU runs, made only by [`LanePath::detect`] (on a CPU without any, or
+/// off x86-64, there is none).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum LanePath {
+    /// 8 lanes.
+    #[cfg(target_arch = "x86_64")]
+    Avx2(Detected),
+    /// 16 lanes.
+    #[cfg(target_arch = "x86_64")]
+    Avx512(Detected),
+}
+
+/// Proof that the running CPU has AVX-512F ([`LanePath::avx512`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Avx512(#[allow(dead_code)] Detected);
+
+impl LanePath {
+    /// The lanes a render asking for `simd` takes ([`Simd::resolve`]); `None` for the scalar path.
+    pub fn detect(simd: Simd) -> Option<LanePath> {
+        match simd.resolve() {
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 if Simd::Avx2.available() => Some(LanePath::Avx2(Detected(()))),
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 if Simd::Avx512.available() => Some(LanePath::Avx512(Detected(()))),
+            _ => None,
         }
-        #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => {
-            // SAFETY: as above.
-            unsafe { avx512::evaluate(ctx, batch, out) };
-            true
+    }
+
+    /// The path as settings name it.
+    pub fn simd(self) -> Simd {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            LanePath::Avx2(_) => Simd::Avx2,
+            #[cfg(target_arch = "x86_64")]
+            LanePath::Avx512(_) => Simd::Avx512,
         }
-        _ => false,
+    }
+
+    /// The proof of AVX-512F, where this is its path.
+    pub fn avx512(self) -> Option<Avx512> {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            LanePath::Avx512(d) => Some(Avx512(d)),
+            #[cfg(target_arch = "x86_64")]
+            LanePath::Avx2(_) => None,
+        }
     }
 }
 
-/// Casts `rays` with `simd` (a resolved, available, non-scalar path) in packets of rays, one a lane
-/// ([`super::packet`]), into `results`. Returns false, casting nothing, when the path is not
-/// compiled in.
+/// Evaluates `batch` with the lanes of `path`.
+/// Each sample is seen along its line's direction (the view vector is `−d_scene`).
+pub(crate) fn evaluate(path: LanePath, ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) {
+    match path {
+        #[cfg(target_arch = "x86_64")]
+        LanePath::Avx2(_) => {
+            // SAFETY: `path` proves the running CPU has the instructions.
+            unsafe { avx2::evaluate(ctx, batch, out) };
+        }
+        #[cfg(target_arch = "x86_64")]
+        LanePath::Avx512(_) => {
+            // SAFETY: as above.
+            unsafe { avx512::evaluate(ctx, batch, out) };
+        }
+    }
+}
+
+/// Casts `rays` with the lanes of `path` in packets of rays, one a lane ([`super::packet`]), into
+/// `results`.
 ///
 /// # Safety
 /// As [`super::packet::cast_lanes`].
 #[allow(clippy::too_many_arguments)]
 pub(crate) unsafe fn cast_packets(
-    simd: Simd,
+    path: LanePath,
     ctx: &LaneContext,
     leap: &LeapContext,
     pc: &PacketContext,
@@ -104,43 +152,37 @@ pub(crate) unsafe fn cast_packets(
     stats: &mut crate::raycast::Stats,
     st: (&mut PacketLanes, &mut u32),
     out: &mut Evaluated,
-) -> bool {
-    match simd {
+) {
+    match path {
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx2 => {
-            // SAFETY: `simd` was resolved against the running CPU's features; the caller vouches
-            // for the rest.
+        LanePath::Avx2(_) => {
+            // SAFETY: `path` proves the running CPU has the instructions; the caller vouches for
+            // the rest.
             unsafe { avx2::cast_packets(ctx, leap, pc, rays, queue, results, stats, st, out) };
-            true
         }
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => {
+        LanePath::Avx512(_) => {
             // SAFETY: as above.
             unsafe { avx512::cast_packets(ctx, leap, pc, rays, queue, results, stats, st, out) };
-            true
         }
-        _ => false,
     }
 }
 
 /// Weighs every lane of `out` for compositing, as `Kernel::composite` does a sample: the opacity
 /// corrected to `1 − √(1 − α)` (`half`) or kept (exponent 1), 1 at `α ≥ 1`; and the shaded colour
-/// `diffuse·color + specular`. Returns false when the path is not compiled in.
-pub(crate) fn weigh(simd: Simd, half: bool, width: usize, out: &mut Evaluated) -> bool {
-    match simd {
+/// `diffuse·color + specular`.
+pub(crate) fn weigh(path: LanePath, half: bool, width: usize, out: &mut Evaluated) {
+    match path {
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx2 => {
-            // SAFETY: `simd` was resolved against the running CPU's features.
+        LanePath::Avx2(_) => {
+            // SAFETY: `path` proves the running CPU has the instructions.
             unsafe { avx2::weigh(half, width, out) };
-            true
         }
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => {
+        LanePath::Avx512(_) => {
             // SAFETY: as above.
             unsafe { avx512::weigh(half, width, out) };
-            true
         }
-        _ => false,
     }
 }
 
@@ -149,52 +191,44 @@ pub(crate) fn weigh(simd: Simd, half: bool, width: usize, out: &mut Evaluated) -
 /// the segment from lane `i` to lane `i + 1` (0: none from lane `i`), colour by opacity (`tint`:
 /// semi, opaque − semi), the correction exact (`half`: exponent ½, else 1), in the lanes below
 /// `width`; sub-samples from `subs` on (the longest segment's count) are not prepared. Each lane's
-/// opacity and shading must be in `out` ([`evaluate`]). Returns false, computing nothing, when the
-/// path is not compiled in.
+/// opacity and shading must be in `out` ([`evaluate`]).
 pub(crate) fn segments(
-    simd: Simd,
+    path: LanePath,
     half: bool,
     tint: &([f32; 3], [f32; 3]),
     n: &[i32; WIDE],
     width: usize,
     subs: usize,
     out: &mut Evaluated,
-) -> bool {
-    match simd {
+) {
+    match path {
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx2 => {
-            // SAFETY: `simd` was resolved against the running CPU's features.
+        LanePath::Avx2(_) => {
+            // SAFETY: `path` proves the running CPU has the instructions.
             unsafe { avx2::segments(half, tint, n, width, subs, out) };
-            true
         }
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => {
+        LanePath::Avx512(_) => {
             // SAFETY: as above.
             unsafe { avx512::segments(half, tint, n, width, subs, out) };
-            true
         }
-        _ => false,
     }
 }
 
 /// The resampling work alone (the bound of `voxray bench --bound`): opacity and, where it is
-/// non-zero, the index-space gradient (in `out.diffuse`), without shading. Returns false when the
-/// path is not compiled in.
-pub(crate) fn resample(simd: Simd, ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) -> bool {
-    match simd {
+/// non-zero, the index-space gradient (in `out.diffuse`), without shading.
+pub(crate) fn resample(path: LanePath, ctx: &LaneContext, batch: &Batch, out: &mut Evaluated) {
+    match path {
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx2 => {
-            // SAFETY: `simd` was resolved against the running CPU's features.
+        LanePath::Avx2(_) => {
+            // SAFETY: `path` proves the running CPU has the instructions.
             unsafe { avx2::resample(ctx, batch, out) };
-            true
         }
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => {
+        LanePath::Avx512(_) => {
             // SAFETY: as above.
             unsafe { avx512::resample(ctx, batch, out) };
-            true
         }
-        _ => false,
     }
 }
 
@@ -206,72 +240,59 @@ pub(crate) fn resample(simd: Simd, ctx: &LaneContext, batch: &Batch, out: &mut E
 /// and whether to call it again, or `None` when its ray stops walking. Once every lane that stopped
 /// in a step has been handed its code, those that asked are called again, `stop(lane, k, None)`
 /// (what the first call started, such as reads, is then in flight for all of them together), and
-/// return where they go on. A lane past its last sample stops. Returns false, doing nothing, when
-/// the path is not compiled in. Adds the empty intervals taken to `fetches`.
+/// return where they go on. A lane past its last sample stops.  Adds the empty intervals taken to `fetches`.
 pub(crate) fn leap(
-    simd: Simd,
+    path: LanePath,
     ctx: &LeapContext,
     lanes: &mut LeapLanes,
     live: u64,
     fetches: &mut u64,
     stop: &mut dyn FnMut(usize, i32, Option<u8>) -> Option<(i32, bool)>,
-) -> bool {
-    match simd {
+) {
+    match path {
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx2 => {
-            // SAFETY: `simd` was resolved against the running CPU's features.
+        LanePath::Avx2(_) => {
+            // SAFETY: `path` proves the running CPU has the instructions.
             unsafe { avx2::leap(ctx, lanes, live, fetches, stop) };
-            true
         }
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => {
+        LanePath::Avx512(_) => {
             // SAFETY: as above.
             unsafe { avx512::leap(ctx, lanes, live, fetches, stop) };
-            true
         }
-        _ => false,
     }
 }
 
-/// Whether the path walks rays as a stream ([`walk_stream`]).
-pub(crate) fn streams(simd: Simd) -> bool {
-    simd == Simd::Avx512
+/// The proof of AVX-512F where `path` walks rays as a stream ([`walk_stream`]).
+pub(crate) fn streams(path: LanePath) -> Option<Avx512> {
+    path.avx512()
 }
 
 /// Walks every ray of `queue` through empty cells from its sample, as [`leap`] walks its lanes
 /// (the same positions, cells and leap lengths), a lane taking the next ray waiting as soon as its
 /// ray stops ([`super::stream`]), and sets [`WalkQueue::met`]. Adds the empty intervals taken to
-/// `fetches`. Returns false, doing nothing, on a path without the stream (AVX-512 only).
-pub(crate) fn walk_stream(simd: Simd, ctx: &LeapContext, queue: &mut WalkQueue, fetches: &mut u64) -> bool {
-    match simd {
-        #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => {
-            // SAFETY: `simd` was resolved against the running CPU's features; the caller's
-            // context is a kernel's, whose codes are padded.
-            unsafe { stream::walk(ctx, queue, fetches) };
-            true
-        }
-        _ => false,
-    }
+/// `fetches`. AVX-512 only: `_avx512` proves the CPU has it.
+#[cfg(target_arch = "x86_64")]
+pub(crate) fn walk_stream(_avx512: Avx512, ctx: &LeapContext, queue: &mut WalkQueue, fetches: &mut u64) {
+    // SAFETY: the proof says the running CPU has AVX-512F; the caller's context is a kernel's,
+    // whose codes are padded.
+    unsafe { stream::walk(ctx, queue, fetches) };
 }
 
 /// The codes of the cells of one ray's samples `k .. k + AHEAD`, as [`leap`] reads them, into
 /// `out`: so that a ray in material can plan interval after interval without waiting for each
-/// code in turn. Returns false, reading nothing, when the path is not compiled in.
-pub(crate) fn codes_ahead(simd: Simd, ctx: &LeapContext, line: &RayLine, k: i32, out: &mut [i32; AHEAD]) -> bool {
-    match simd {
+/// code in turn.
+pub(crate) fn codes_ahead(path: LanePath, ctx: &LeapContext, line: &RayLine, k: i32, out: &mut [i32; AHEAD]) {
+    match path {
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx2 => {
-            // SAFETY: `simd` was resolved against the running CPU's features.
+        LanePath::Avx2(_) => {
+            // SAFETY: `path` proves the running CPU has the instructions.
             unsafe { avx2::codes_ahead(ctx, line, k, out) };
-            true
         }
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => {
+        LanePath::Avx512(_) => {
             // SAFETY: as above.
             unsafe { avx512::codes_ahead(ctx, line, k, out) };
-            true
         }
-        _ => false,
     }
 }

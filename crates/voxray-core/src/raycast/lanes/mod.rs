@@ -38,7 +38,9 @@ mod weights;
 
 pub(crate) use batch::{Batch, Evaluated, HALF, LANES, LaneContext, RayLine, WIDE};
 pub use dispatch::Simd;
-pub(crate) use dispatch::{cast_packets, codes_ahead, evaluate, leap, resample, segments, streams, walk_stream, weigh};
+#[cfg(target_arch = "x86_64")]
+pub(crate) use dispatch::walk_stream;
+pub(crate) use dispatch::{LanePath, cast_packets, codes_ahead, evaluate, leap, resample, segments, streams, weigh};
 pub(crate) use packet::{Entry, PacketContext, PacketLanes, PacketRay};
 #[cfg(target_arch = "x86_64")]
 pub(crate) use rays::locate_rays;

@@ -74,8 +74,22 @@ impl PixelRays {
 /// in AVX-512 vectors of eight `f64` lanes (eight `f32` for the terms' steps): the slab test's
 /// six divisions and the terms' five are most of a ray's setup, one at a time.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
 pub(crate) fn locate_rays(
+    _avx512: super::dispatch::Avx512,
+    index_from_scene: &(DMat3, DVec3),
+    extent: [f64; 3],
+    sample_step: f64,
+    rays: &[Ray],
+    located: &mut [Located; LOCATE],
+) {
+    // SAFETY: the proof says the running CPU has AVX-512F.
+    unsafe { locate_in_lanes(index_from_scene, extent, sample_step, rays, located) }
+}
+
+/// [`locate_rays`] with AVX-512F enabled.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn locate_in_lanes(
     index_from_scene: &(DMat3, DVec3),
     extent: [f64; 3],
     sample_step: f64,

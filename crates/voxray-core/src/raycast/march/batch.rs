@@ -7,7 +7,7 @@ use super::{GROUP, Kernel, RayWalk};
 use crate::accel::empty_at_distance;
 use crate::accel::intervals::Interval;
 use crate::camera::Ray;
-use crate::raycast::lanes::{AHEAD, Batch, Evaluated, HALF, LANES, LeapContext, LeapLanes, SEGMENT, Simd, WIDE};
+use crate::raycast::lanes::{AHEAD, Batch, Evaluated, HALF, LANES, LanePath, LeapContext, LeapLanes, SEGMENT, WIDE};
 use crate::raycast::path::Accumulator;
 use crate::raycast::{Stats, lanes};
 use glam::Vec3;
@@ -110,24 +110,26 @@ impl RayWalk<'_> {
     /// The code of sample `k`'s cell, from the codes read ahead (the next [`AHEAD`] read where
     /// `k` lies past them). Only for a ray whose walk the lanes take (`k` fits their 32 bits).
     #[inline]
-    pub(super) fn code_ahead(&self, ahead: &mut Ahead, simd: Simd, ctx: &LeapContext) -> u8 {
+    pub(super) fn code_ahead(&self, ahead: &mut Ahead, path: Option<LanePath>, ctx: &LeapContext) -> u8 {
         let j = self.k.wrapping_sub(ahead.k) as u64;
         if j < AHEAD as u64 {
             return ahead.codes[j as usize] as u8;
         }
-        self.read_ahead(ahead, simd, ctx);
+        self.read_ahead(ahead, path, ctx);
         ahead.codes[0] as u8
     }
 
     /// Reads the codes of samples `k .. k + AHEAD` (one at a time where `simd` has no lanes).
     #[inline]
-    pub(super) fn read_ahead(&self, ahead: &mut Ahead, simd: Simd, ctx: &LeapContext) {
-        if !lanes::codes_ahead(simd, ctx, &self.line, self.k as i32, &mut ahead.codes)
-            && let Some(w) = &self.walker
-        {
-            for (j, c) in ahead.codes.iter_mut().enumerate() {
-                *c = w.code_at(self.at(self.k + j as i64).0) as i32;
+    pub(super) fn read_ahead(&self, ahead: &mut Ahead, path: Option<LanePath>, ctx: &LeapContext) {
+        match (path, &self.walker) {
+            (Some(path), _) => lanes::codes_ahead(path, ctx, &self.line, self.k as i32, &mut ahead.codes),
+            (None, Some(w)) => {
+                for (j, c) in ahead.codes.iter_mut().enumerate() {
+                    *c = w.code_at(self.at(self.k + j as i64).0) as i32;
+                }
             }
+            (None, None) => {}
         }
         ahead.k = self.k;
     }
@@ -278,9 +280,8 @@ impl<'a> Kernel<'a> {
     /// otherwise.
     pub(super) fn evaluate(&self, batch: &Batch, out: &mut Evaluated) {
         let at = |i: usize| batch.at(i);
-        if let Some(ctx) = &self.lanes
-            && lanes::evaluate(self.simd, ctx, batch, out)
-        {
+        if let (Some(ctx), Some(path)) = (&self.lanes, self.path) {
+            lanes::evaluate(path, ctx, batch, out);
             if ctx.tint.is_none() && ctx.rgb.is_none() {
                 for i in 0..batch.n {
                     if out.alpha[i] > 0.0 {
@@ -292,7 +293,7 @@ impl<'a> Kernel<'a> {
                 }
             }
             if let Some(half) = self.weigh {
-                lanes::weigh(self.simd, half, width(batch), out);
+                lanes::weigh(path, half, width(batch), out);
             }
             self.prepare_segments(batch, out);
             return;
@@ -308,8 +309,8 @@ impl<'a> Kernel<'a> {
     /// `batch` ([`Batch::mark_segment`]), where the kernel does.
     #[inline]
     pub(super) fn prepare_segments(&self, batch: &Batch, out: &mut Evaluated) {
-        if let (Some(tint), Some(half), true) = (&self.seg_tint, self.weigh, batch.longest > 0) {
-            lanes::segments(self.simd, half, tint, &batch.segments, width(batch), batch.longest as usize, out);
+        if let (Some(tint), Some(half), Some(path), true) = (&self.seg_tint, self.weigh, self.path, batch.longest > 0) {
+            lanes::segments(path, half, tint, &batch.segments, width(batch), batch.longest as usize, out);
         }
     }
 
@@ -582,7 +583,7 @@ impl<'a> Kernel<'a> {
                     }
                 }
                 let mut fetches = 0;
-                let simd = self.simd;
+                let path = self.path;
                 // A lane that stops hands its ray's interval to `stop`, which plans it. Where that
                 // is a coherent segment (method `new` in material, whose segments are short), the
                 // codes of the samples ahead are read at once, for every lane that stopped in this
@@ -596,7 +597,7 @@ impl<'a> Kernel<'a> {
                     let Some(code) = code else {
                         let mut more = true;
                         while more {
-                            let c = w.code_ahead(&mut sc.ahead, simd, ctx);
+                            let c = w.code_ahead(&mut sc.ahead, path, ctx);
                             if empty_at_distance(c) {
                                 break;
                             }
@@ -607,11 +608,12 @@ impl<'a> Kernel<'a> {
                     let more = w.plan_step(&mut sc.batch, &mut sc.events, stats, Some(code));
                     let ahead = more && w.last_end.is_some();
                     if ahead {
-                        w.read_ahead(&mut sc.ahead, simd, ctx);
+                        w.read_ahead(&mut sc.ahead, path, ctx);
                     }
                     more.then_some((w.k as i32, ahead))
                 };
-                if live != 0 && lanes::leap(self.simd, ctx, leap, live, &mut fetches, &mut stop) {
+                if let (true, Some(path)) = (live != 0, path) {
+                    lanes::leap(path, ctx, leap, live, &mut fetches, &mut stop);
                     for g in rays_of(live) {
                         if let Some(w) = &mut walks[g] {
                             // A lane that ran past its ray's end stopped without `stop`.

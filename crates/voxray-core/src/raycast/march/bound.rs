@@ -90,9 +90,8 @@ impl<'a> Kernel<'a> {
     /// a chain of dependent additions the kernel does not have).
     pub(super) fn resample_batch(&self, scratch: &mut Scratch) -> f32 {
         let Scratch { batch, out, .. } = scratch;
-        if let Some(ctx) = &self.lanes
-            && lanes::resample(self.simd, ctx, batch, out)
-        {
+        if let (Some(ctx), Some(path)) = (&self.lanes, self.path) {
+            lanes::resample(path, ctx, batch, out);
             let last = batch.n - 1;
             return out.alpha[last] + out.diffuse[0][last];
         }

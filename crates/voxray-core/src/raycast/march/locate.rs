@@ -4,7 +4,7 @@
 use super::Kernel;
 use crate::accel::intervals::Walker;
 use crate::camera::Ray;
-use crate::raycast::lanes::{self, LOCATE, Located, RayLine, Simd};
+use crate::raycast::lanes::{self, LOCATE, LanePath, Located, RayLine};
 
 /// `x.floor()`, exactly, without the libm call baseline x86-64 makes for it (it has no rounding
 /// instruction): truncation where that is exact, adjusted down for negative fractions.
@@ -80,9 +80,8 @@ impl<'a> Kernel<'a> {
     pub(super) fn locate_many(&self, rays: &[Ray], located: &mut [Located; LOCATE]) {
         debug_assert!(rays.len() <= LOCATE);
         #[cfg(target_arch = "x86_64")]
-        if self.simd == Simd::Avx512 {
-            // SAFETY: the path was resolved against the running CPU's features.
-            unsafe { lanes::locate_rays(&self.index_from_scene, self.extent, self.step, rays, located) };
+        if let Some(avx512) = self.path.and_then(LanePath::avx512) {
+            lanes::locate_rays(avx512, &self.index_from_scene, self.extent, self.step, rays, located);
             return;
         }
         for (ray, out) in rays.iter().zip(located.iter_mut()) {

@@ -29,7 +29,7 @@ use self::composite::Sample;
 use crate::accel::intervals::{Interval, Method, WalkTerms, Walker};
 use crate::accel::{Bricks, Encoder};
 use crate::camera::Ray;
-use crate::raycast::lanes::{LANES, LaneContext, LeapContext, PacketContext, RayLine, Simd, WALKERS};
+use crate::raycast::lanes::{LANES, LaneContext, LanePath, LeapContext, PacketContext, RayLine, Simd, WALKERS};
 use crate::raycast::path::{Accumulator, Piece};
 use crate::raycast::sample::{Interpolation, Sampler};
 use crate::raycast::{Scene, SegmentMode, Stats};
@@ -80,12 +80,12 @@ pub struct Kernel<'a> {
     shader: &'a Shader,
     codes: Option<(&'a [u8], Bricks)>,
     /// The coding whose octants' leap codes groups of rays leap by ([`crate::accel::octant`]),
-    /// where the method walks and [`RenderSettings::octant_leaps`](super::RenderSettings::octant_leaps) has it do so.
+    /// where the method walks and [`RayCasting::octant_leaps`](super::RayCasting::octant_leaps) has it do so.
     octants: Option<&'a crate::accel::Coding>,
     dims: [usize; 3],
     method: Method,
     /// Whether walkers cut coherent segments, and the fewest samples one spans: method `new` on a
-    /// coding with coherence distances ([`RenderSettings::shortest_segment`](super::RenderSettings::shortest_segment)).
+    /// coding with coherence distances ([`RayCasting::shortest_segment`](super::RayCasting::shortest_segment)).
     segments_from: Option<u32>,
     /// The walkers' minimum ordinary run.
     dense_run: u32,
@@ -100,8 +100,9 @@ pub struct Kernel<'a> {
     termination: f32,
     background: Vec3,
     /// The lane path taken: scalar unless the CPU has the asked one (or a narrower one) and the
-    /// lanes can take this scene; its inputs.
+    /// lanes can take this scene; the proof that the CPU runs it, and its inputs.
     simd: Simd,
+    path: Option<LanePath>,
     /// Whether two rays' batches are joined into one evaluation ([`Batch::join`](crate::raycast::lanes::Batch::join)): with AVX-512,
     /// whose one vector holds a batch (AVX2 already interleaves a batch's two vectors).
     join: bool,
@@ -118,7 +119,7 @@ pub struct Kernel<'a> {
     seg_tint: Option<([f32; 3], [f32; 3])>,
     /// The packets' settings, where methods `old` and `new` cast rays in packets, one a lane
     /// ([`Kernel::cast_packet`]): a lane path that weighs its samples and colours them, and
-    /// [`RenderSettings::packets`](super::RenderSettings::packets).
+    /// [`RayCasting::packets`](super::RayCasting::packets).
     packet: Option<PacketContext>,
 }
 
@@ -128,17 +129,13 @@ impl<'a> Kernel<'a> {
         let d = scene.opacity.dims();
         let s = &scene.settings;
         let codes = scene.coding.map(|c| c.bricked());
-        assert!(
-            codes.is_some() || s.method() == Method::Reference,
-            "method {} needs a coding array (Scene::new checks it)",
-            s.method().name()
-        );
+        // `Scene::new` refuses a walking method without a coding (a typed error).
+        debug_assert!(codes.is_some() || s.method() == Method::Reference);
         // The lanes where the CPU and the scene allow them; the scalar path otherwise.
-        let lanes = match s.simd.resolve() {
-            Simd::Scalar => None,
-            _ => Self::lane_context(scene),
-        };
-        let simd = if lanes.is_some() { s.simd.resolve() } else { Simd::Scalar };
+        let detected = LanePath::detect(s.simd);
+        let lanes = detected.and_then(|_| Self::lane_context(scene));
+        let path = detected.filter(|_| lanes.is_some());
+        let simd = path.map_or(Simd::Scalar, LanePath::simd);
         // Walkers in lanes for the accelerated methods, where the codes fit 32-bit offsets.
         let leap = match (s.method(), codes, &lanes) {
             (Method::Old | Method::New, Some((codes, bricks)), Some(_)) if codes.len() < i32::MAX as usize / 2 => {
@@ -175,6 +172,7 @@ impl<'a> Kernel<'a> {
             termination: if s.early_termination >= 1.0 { f32::INFINITY } else { s.early_termination as f32 },
             background: Vec3::new(s.background[0] as f32, s.background[1] as f32, s.background[2] as f32),
             simd,
+            path,
             join: lanes.is_some() && simd == Simd::Avx512,
             weigh: lanes.as_ref().and(correction.lanes_weigh()),
             seg_tint: match (&lanes, correction.lanes_weigh()) {

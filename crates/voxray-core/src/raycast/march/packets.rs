@@ -99,7 +99,7 @@ impl<'a> Kernel<'a> {
         scratch: &mut PacketScratch,
         accs: &mut [[f32; 4]],
     ) {
-        let (Some(pc), Some(ctx), Some(leap)) = (&self.packet, &self.lanes, &self.leap) else {
+        let (Some(pc), Some(ctx), Some(leap), Some(path)) = (&self.packet, &self.lanes, &self.leap, self.path) else {
             unreachable!("cast_packet without packets");
         };
         // The rays share an octant where they leap by its codes: its corner codes too.
@@ -170,7 +170,7 @@ impl<'a> Kernel<'a> {
         let mut live = 0u32;
         loop {
             queue.clear();
-            if lanes::streams(self.simd) {
+            if let Some(avx512) = lanes::streams(path) {
                 // The walk as a stream of lanes; its rays queue in the order they were parked, as
                 // the chunks' do.
                 stream.clear();
@@ -179,7 +179,10 @@ impl<'a> Kernel<'a> {
                     stream.push((e.k, r.k1), &r.line, r.along, r.down);
                 }
                 let mut fetches = 0;
-                assert!(lanes::walk_stream(self.simd, &leap, stream, &mut fetches), "a lane path without the stream");
+                #[cfg(target_arch = "x86_64")]
+                lanes::walk_stream(avx512, &leap, stream, &mut fetches);
+                #[cfg(not(target_arch = "x86_64"))]
+                let _ = avx512;
                 stats.fetches += fetches;
                 for (e, &k) in parked.iter().zip(&stream.met) {
                     if k == WalkQueue::LEFT {
@@ -203,10 +206,7 @@ impl<'a> Kernel<'a> {
                         met |= 1 << g;
                         None
                     };
-                    assert!(
-                        lanes::leap(self.simd, &leap, walk, on, &mut fetches, &mut stop),
-                        "a lane path without walkers"
-                    );
+                    lanes::leap(path, &leap, walk, on, &mut fetches, &mut stop);
                     stats.fetches += fetches;
                     for (g, e) in chunk.iter().enumerate() {
                         if met >> g & 1 == 1 {
@@ -223,9 +223,9 @@ impl<'a> Kernel<'a> {
             }
             // SAFETY: the lanes' context is this kernel's (checked by `LaneContext::supports`),
             // the codes are the coding's padded bricks, and the rays were checked above.
-            let cast = unsafe {
+            unsafe {
                 lanes::cast_packets(
-                    self.simd,
+                    path,
                     ctx,
                     &leap,
                     pc,
@@ -237,7 +237,6 @@ impl<'a> Kernel<'a> {
                     out,
                 )
             };
-            assert!(cast, "a lane path without packets");
             if parked.is_empty() && live == 0 {
                 break;
             }

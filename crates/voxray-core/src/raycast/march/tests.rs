@@ -77,7 +77,8 @@ fn located_in_lanes_as_one_at_a_time() {
         for count in 1..=LOCATE {
             for chunk in rays.chunks(count) {
                 // SAFETY: AVX-512 is available (checked above).
-                unsafe { crate::raycast::lanes::locate_rays(&k.index_from_scene, k.extent, k.step, chunk, &mut lanes) };
+                let avx512 = k.path.and_then(crate::raycast::lanes::LanePath::avx512).unwrap();
+                crate::raycast::lanes::locate_rays(avx512, &k.index_from_scene, k.extent, k.step, chunk, &mut lanes);
                 for (ray, got) in chunk.iter().zip(&lanes) {
                     let want = k.locate(ray).map(|(k0, k1, line)| (k0, k1, line, Walker::terms(line.d * line.step)));
                     let bits = |l: &Located| {
