@@ -2,7 +2,7 @@
 
 use super::batch::GroupScratch;
 use super::packets::PacketScratch;
-use super::{GROUP, Kernel, RayWalk, Start};
+use super::{GROUP, Kernel, RayWalk};
 use crate::accel::intervals::Walker;
 use crate::raycast::Stats;
 use crate::raycast::lanes::Simd;
@@ -73,16 +73,10 @@ impl<'a> Kernel<'a> {
                     if self.packet.is_some() {
                         let start = |i: usize, _: &mut Stats| {
                             let p = piece(at + i);
-                            let terms = Walker::terms(p.line.d * p.line.step);
-                            Some(Start {
-                                k: (p.first, p.last),
-                                line: p.line,
-                                terms,
-                                acc: accs[part[i].1],
-                                to_scene: None,
-                            })
+                            Some((p.first, p.last, p.line, Walker::terms(p.line.d * p.line.step)))
                         };
-                        self.cast_packet_from(part.len(), start, (codes, Some(octant)), stats, packets, out);
+                        let ends = (|i: usize| accs[part[i].1], |acc: Accumulator| acc.to_array());
+                        self.cast_packet_from(part.len(), start, ends, (codes, Some(octant)), stats, packets, out);
                     } else {
                         group.start_band();
                         let start = |i: usize, _: &mut Stats| {

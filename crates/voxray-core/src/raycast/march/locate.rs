@@ -21,6 +21,7 @@ pub(super) fn floor(x: f64) -> f64 {
 impl<'a> Kernel<'a> {
     /// The range of sample indices `k` whose samples lie in the box `[0, dims − 1]` (in index space)
     /// and in the ray's clipping range, or `None` if the ray misses.
+    #[inline]
     #[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(a <= b)` also rejects NaN
     pub(super) fn sample_range(&self, origin: glam::DVec3, dir: glam::DVec3, ray: &Ray) -> Option<(i64, i64)> {
         // Slab test in index space, in f64; t stays scene distance because dir is not normalised.

@@ -26,7 +26,7 @@ pub(crate) use packets::PacketScratch;
 
 use self::batch::Slot;
 use self::composite::Sample;
-use crate::accel::intervals::{Interval, Method, WalkTerms, Walker};
+use crate::accel::intervals::{Interval, Method, Walker};
 use crate::accel::{Bricks, Encoder};
 use crate::camera::Ray;
 use crate::raycast::lanes::{LANES, LaneContext, LanePath, LeapContext, PacketContext, RayLine, Simd, WALKERS};
@@ -37,17 +37,6 @@ use crate::shade::{KernelLight, Shader};
 use crate::transfer::VoxelColor;
 use glam::Vec3;
 use rayon::prelude::*;
-
-/// Where a ray (or a piece of one) starts: its samples `k.0 ..= k.1` on `line`, its walker's
-/// terms, what is accumulated before it, and its gradient map where it is not the scene's.
-#[derive(Clone, Copy)]
-struct Start {
-    k: (i64, i64),
-    line: RayLine,
-    terms: WalkTerms,
-    acc: Accumulator,
-    to_scene: Option<glam::Mat3>,
-}
 
 /// Rays walked side by side by [`Kernel::cast_group`]: one per walker lane.
 pub(crate) const GROUP: usize = WALKERS;
@@ -232,11 +221,13 @@ impl<'a> Kernel<'a> {
     }
 
     /// The pixel of a ray that misses the volume.
+    #[inline]
     pub(crate) fn miss(&self) -> [f32; 4] {
         [self.background.x, self.background.y, self.background.z, 0.0]
     }
 
     /// The pixel of a finished ray: RGB over the background, and the accumulated opacity.
+    #[inline]
     fn pixel(&self, acc: &Accumulator) -> [f32; 4] {
         let c = Vec3::from(acc.color) + self.background * acc.transparency;
         [c.x, c.y, c.z, 1.0 - acc.transparency]
@@ -263,6 +254,7 @@ impl<'a> Kernel<'a> {
     }
 
     /// The octant of `ray`'s index-space direction, as its line holds it.
+    #[inline]
     fn octant(&self, ray: &Ray) -> usize {
         crate::accel::octant::octant_of((self.index_from_scene.0 * ray.dir).as_vec3().into())
     }

@@ -1,13 +1,13 @@
 //! Packets: a ray in each SIMD lane, walker lanes taking rays to material and across gaps,
 //! each ray starting from its accumulator and ending with it.
 
-use super::{Kernel, Start};
+use super::Kernel;
 use crate::accel::intervals::{Method, WalkTerms};
 use crate::camera::Ray;
-use crate::raycast::lanes::LOCATE;
 use crate::raycast::lanes::{
     Entry, Evaluated, LeapContext, LeapLanes, PacketContext, PacketLanes, PacketRay, WALKERS, WalkQueue,
 };
+use crate::raycast::lanes::{LOCATE, Located};
 use crate::raycast::path::{Accumulator, OPAQUE_BELOW};
 use crate::raycast::{SegmentMode, Stats, lanes};
 
@@ -16,8 +16,6 @@ use crate::raycast::{SegmentMode, Stats, lanes};
 pub(crate) struct PacketScratch {
     rays: Vec<PacketRay>,
     index: Vec<usize>,
-    /// Each ray's accumulator at its start.
-    started: Vec<[f32; 4]>,
     /// Each ray's colour and transparency.
     results: Vec<[f32; 4]>,
     lanes: Box<PacketLanes>,
@@ -73,27 +71,30 @@ impl<'a> Kernel<'a> {
         let mut located = [None; LOCATE];
         let start = |g: usize, stats: &mut Stats| {
             stats.rays += 1;
-            if g.is_multiple_of(LOCATE) {
+            #[allow(clippy::manual_is_multiple_of)] // the plain remainder of a constant, as it was
+            if g % LOCATE == 0 {
                 self.locate_many(&rays[g..(g + LOCATE).min(rays.len())], &mut located);
             }
-            let (k0, k1, line, terms) = located[g % LOCATE]?;
-            stats.rays_hit += 1;
-            Some(Start { k: (k0, k1), line, terms, acc: Accumulator::EMPTY, to_scene: None })
+            let hit = located[g % LOCATE];
+            stats.rays_hit += hit.is_some() as u64;
+            hit
         };
-        self.cast_packet_from(rays.len(), start, (leap_codes, octant), stats, scratch, pixels);
-        for p in pixels.iter_mut() {
-            *p = self.pixel(&Accumulator::raw(*p));
-        }
+        let finish = |acc: Accumulator| self.pixel(&acc);
+        let ends = (|_| Accumulator::EMPTY, finish);
+        self.cast_packet_from(rays.len(), start, ends, (leap_codes, octant), stats, scratch, pixels);
     }
 
-    /// [`Kernel::cast_packet`] of `n` rays or pieces, `start(g, stats)` giving each one's start
-    /// (`None`: it misses), into `accs`: what each one accumulated, `[r, g, b, T]`
-    /// ([`Accumulator::to_array`]; a miss, its start's or nothing). `leap_codes` are the codes of
-    /// the octant `octant` that every one's direction lies in, where they leap by one.
+    /// [`Kernel::cast_packet`] of `n` rays or pieces, `start(g, stats)` locating each one (its
+    /// samples, line and walker's terms; `None`: it misses), each from the accumulator
+    /// `begun(g)`, into `out`: `finish` of what each one accumulated (for a miss, of what it
+    /// began with). `leap_codes` are the codes of the octant `octant` that every one's direction
+    /// lies in, where they leap by one. Every piece's gradients map to the scene as the scene's do.
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn cast_packet_from(
         &self,
         n: usize,
-        mut start: impl FnMut(usize, &mut Stats) -> Option<Start>,
+        mut start: impl FnMut(usize, &mut Stats) -> Located,
+        (begun, finish): (impl Fn(usize) -> Accumulator, impl Fn(Accumulator) -> [f32; 4]),
         (leap_codes, octant): (Option<&'a [u8]>, Option<usize>),
         stats: &mut Stats,
         scratch: &mut PacketScratch,
@@ -108,38 +109,23 @@ impl<'a> Kernel<'a> {
             _ => &[],
         };
         let leap = LeapContext { codes: leap_codes.unwrap_or(leap.codes), corners, ..*leap };
-        let PacketScratch {
-            rays: taken,
-            index,
-            started,
-            results,
-            lanes: st,
-            out,
-            walk,
-            stream,
-            queue,
-            parked,
-            handoff,
-        } = scratch;
+        let PacketScratch { rays: taken, index, results, lanes: st, out, walk, stream, queue, parked, handoff } =
+            scratch;
         let mut walk_k = [0i32; WALKERS];
         taken.clear();
         index.clear();
-        started.clear();
-        for (g, out) in accs.iter_mut().enumerate().take(n) {
-            let Some(Start { k: (k0, k1), line, terms, acc, to_scene }) = start(g, stats) else {
-                *out = Accumulator::EMPTY.to_array();
+        // An index loop: an iterator's adapters cost a frame of opaque rays about 1 % in
+        // instructions here.
+        #[allow(clippy::needless_range_loop)]
+        for g in 0..n {
+            let Some((k0, k1, line, terms)) = start(g, stats) else {
+                accs[g] = finish(begun(g));
                 continue;
             };
             let WalkTerms { along, down, per_voxel, margin } = terms;
             // Lane arithmetic is 32-bit (as for the walker lanes of `cast_group`), and so are the
-            // dense runs' fixed-point counts; the scalar loop takes any other ray, and any piece
-            // whose gradients map to the scene otherwise than the lanes' (the scene's) do.
-            if along.iter().any(|&s| s < 128.0)
-                && k0 >= 0
-                && k1 < 1 << 30
-                && per_voxel < (1 << 31) / 128
-                && to_scene.is_none()
-            {
+            // dense runs' fixed-point counts; the scalar loop takes any other ray.
+            if along.iter().any(|&s| s < 128.0) && k0 >= 0 && k1 < 1 << 30 && per_voxel < (1 << 31) / 128 {
                 taken.push(PacketRay {
                     line,
                     k0: k0 as i32,
@@ -150,11 +136,9 @@ impl<'a> Kernel<'a> {
                     margin: margin as i32,
                 });
                 index.push(g);
-                started.push(acc.to_array());
             } else {
                 let w = self.walk_of((k0, k1), line, leap_codes);
-                let to_scene = to_scene.unwrap_or(self.gradient_to_scene);
-                *out = self.walk_from(&w, k0, acc, &to_scene, stats).to_array();
+                accs[g] = finish(self.walk_from(&w, k0, begun(g), &self.gradient_to_scene, stats));
             }
         }
         results.clear();
@@ -166,7 +150,11 @@ impl<'a> Kernel<'a> {
         // the volume keeps what it accumulated; the others queue for a lane.
         parked.clear();
         handoff.clear();
-        parked.extend((0..taken.len()).map(|i| Entry { ray: i as u32, k: taken[i].k0, acc: started[i] }));
+        parked.extend((0..taken.len()).map(|i| Entry {
+            ray: i as u32,
+            k: taken[i].k0,
+            acc: begun(index[i]).to_array(),
+        }));
         let mut live = 0u32;
         loop {
             queue.clear();
@@ -242,14 +230,14 @@ impl<'a> Kernel<'a> {
             }
         }
         for (&g, &acc) in index.iter().zip(results.iter()) {
-            accs[g] = acc;
+            accs[g] = finish(Accumulator::raw(acc));
         }
         // Rays handed over at a coherent segment go on one sample at a time, from there.
         for e in handoff.iter() {
             let r = &taken[e.ray as usize];
             let w = self.walk_of((r.k0 as i64, r.k1 as i64), r.line, leap_codes);
             let acc = self.walk_from(&w, e.k as i64, Accumulator::raw(e.acc), &self.gradient_to_scene, stats);
-            accs[index[e.ray as usize]] = acc.to_array();
+            accs[index[e.ray as usize]] = finish(acc);
         }
     }
 }
