@@ -17,6 +17,7 @@
 
 pub mod accel;
 pub mod camera;
+pub mod deform;
 pub mod filter;
 pub mod image;
 pub mod phantom;
