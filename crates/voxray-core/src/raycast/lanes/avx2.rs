@@ -22,79 +22,79 @@ unsafe impl Lanes for Avx2 {
     type M = __m256;
 
     #[inline(always)]
-    fn splat(x: f32) -> __m256 {
+    unsafe fn splat(x: f32) -> __m256 {
         unsafe { _mm256_set1_ps(x) }
     }
     #[inline(always)]
-    fn load(a: &[f32], at: usize) -> __m256 {
+    unsafe fn load(a: &[f32], at: usize) -> __m256 {
         assert!(at + 8 <= a.len());
         // SAFETY: 8 floats from `at` lie inside `a`.
         unsafe { _mm256_loadu_ps(a.as_ptr().add(at)) }
     }
     #[inline(always)]
-    fn store(v: __m256, a: &mut [f32], at: usize) {
+    unsafe fn store(v: __m256, a: &mut [f32], at: usize) {
         assert!(at + 8 <= a.len());
         // SAFETY: as in `load`.
         unsafe { _mm256_storeu_ps(a.as_mut_ptr().add(at), v) }
     }
     #[inline(always)]
-    fn add(a: __m256, b: __m256) -> __m256 {
+    unsafe fn add(a: __m256, b: __m256) -> __m256 {
         unsafe { _mm256_add_ps(a, b) }
     }
     #[inline(always)]
-    fn sub(a: __m256, b: __m256) -> __m256 {
+    unsafe fn sub(a: __m256, b: __m256) -> __m256 {
         unsafe { _mm256_sub_ps(a, b) }
     }
     #[inline(always)]
-    fn mul(a: __m256, b: __m256) -> __m256 {
+    unsafe fn mul(a: __m256, b: __m256) -> __m256 {
         unsafe { _mm256_mul_ps(a, b) }
     }
     #[inline(always)]
-    fn div(a: __m256, b: __m256) -> __m256 {
+    unsafe fn div(a: __m256, b: __m256) -> __m256 {
         unsafe { _mm256_div_ps(a, b) }
     }
     #[inline(always)]
-    fn sqrt(a: __m256) -> __m256 {
+    unsafe fn sqrt(a: __m256) -> __m256 {
         unsafe { _mm256_sqrt_ps(a) }
     }
     #[inline(always)]
-    fn max(a: __m256, b: __m256) -> __m256 {
+    unsafe fn max(a: __m256, b: __m256) -> __m256 {
         unsafe { _mm256_max_ps(a, b) }
     }
     #[inline(always)]
-    fn min(a: __m256, b: __m256) -> __m256 {
+    unsafe fn min(a: __m256, b: __m256) -> __m256 {
         unsafe { _mm256_min_ps(a, b) }
     }
     #[inline(always)]
-    fn neg(a: __m256) -> __m256 {
+    unsafe fn neg(a: __m256) -> __m256 {
         unsafe { _mm256_xor_ps(a, _mm256_set1_ps(-0.0)) }
     }
     #[inline(always)]
-    fn gt(a: __m256, b: __m256) -> __m256 {
+    unsafe fn gt(a: __m256, b: __m256) -> __m256 {
         unsafe { _mm256_cmp_ps::<_CMP_GT_OQ>(a, b) }
     }
     #[inline(always)]
-    fn select(m: __m256, t: __m256, f: __m256) -> __m256 {
+    unsafe fn select(m: __m256, t: __m256, f: __m256) -> __m256 {
         unsafe { _mm256_blendv_ps(f, t, m) }
     }
     #[inline(always)]
-    fn and(a: __m256, b: __m256) -> __m256 {
+    unsafe fn and(a: __m256, b: __m256) -> __m256 {
         unsafe { _mm256_and_ps(a, b) }
     }
     #[inline(always)]
-    fn and_not(a: __m256, b: __m256) -> __m256 {
+    unsafe fn and_not(a: __m256, b: __m256) -> __m256 {
         unsafe { _mm256_andnot_ps(b, a) }
     }
     #[inline(always)]
-    fn or(a: __m256, b: __m256) -> __m256 {
+    unsafe fn or(a: __m256, b: __m256) -> __m256 {
         unsafe { _mm256_or_ps(a, b) }
     }
     #[inline(always)]
-    fn bits(m: __m256) -> u32 {
+    unsafe fn bits(m: __m256) -> u32 {
         (unsafe { _mm256_movemask_ps(m) }) as u32
     }
     #[inline(always)]
-    fn from_bits(bits: u32) -> __m256 {
+    unsafe fn from_bits(bits: u32) -> __m256 {
         unsafe {
             let lane = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
             let b = _mm256_and_si256(_mm256_set1_epi32(bits as i32), lane);
@@ -102,41 +102,41 @@ unsafe impl Lanes for Avx2 {
         }
     }
     #[inline(always)]
-    fn iand(a: __m256i, b: __m256i) -> __m256i {
+    unsafe fn iand(a: __m256i, b: __m256i) -> __m256i {
         unsafe { _mm256_and_si256(a, b) }
     }
     #[inline(always)]
-    fn ior(a: __m256i, b: __m256i) -> __m256i {
+    unsafe fn ior(a: __m256i, b: __m256i) -> __m256i {
         unsafe { _mm256_or_si256(a, b) }
     }
     #[inline(always)]
-    fn imax(a: __m256i, b: __m256i) -> __m256i {
+    unsafe fn imax(a: __m256i, b: __m256i) -> __m256i {
         unsafe { _mm256_max_epi32(a, b) }
     }
     #[inline(always)]
-    fn imin(a: __m256i, b: __m256i) -> __m256i {
+    unsafe fn imin(a: __m256i, b: __m256i) -> __m256i {
         unsafe { _mm256_min_epi32(a, b) }
     }
     #[inline(always)]
-    fn isub(a: __m256i, b: __m256i) -> __m256i {
+    unsafe fn isub(a: __m256i, b: __m256i) -> __m256i {
         unsafe { _mm256_sub_epi32(a, b) }
     }
     #[inline(always)]
-    fn shl(a: __m256i, n: u32) -> __m256i {
+    unsafe fn shl(a: __m256i, n: u32) -> __m256i {
         unsafe { _mm256_sllv_epi32(a, _mm256_set1_epi32(n as i32)) }
     }
     #[inline(always)]
-    fn sar(a: __m256i, n: u32) -> __m256i {
+    unsafe fn sar(a: __m256i, n: u32) -> __m256i {
         unsafe { _mm256_srav_epi32(a, _mm256_set1_epi32(n as i32)) }
     }
     #[inline(always)]
-    fn iload(a: &[i32], at: usize) -> __m256i {
+    unsafe fn iload(a: &[i32], at: usize) -> __m256i {
         assert!(at + 8 <= a.len());
         // SAFETY: 8 integers from `at` lie inside `a`.
         unsafe { _mm256_loadu_si256(a.as_ptr().add(at).cast()) }
     }
     #[inline(always)]
-    fn istore(v: __m256i, a: &mut [i32], at: usize) {
+    unsafe fn istore(v: __m256i, a: &mut [i32], at: usize) {
         assert!(at + 8 <= a.len());
         // SAFETY: as in `iload`.
         unsafe { _mm256_storeu_si256(a.as_mut_ptr().add(at).cast(), v) }
@@ -154,31 +154,31 @@ unsafe impl Lanes for Avx2 {
         }
     }
     #[inline(always)]
-    fn isplat(x: i32) -> __m256i {
+    unsafe fn isplat(x: i32) -> __m256i {
         unsafe { _mm256_set1_epi32(x) }
     }
     #[inline(always)]
-    fn iadd(a: __m256i, b: __m256i) -> __m256i {
+    unsafe fn iadd(a: __m256i, b: __m256i) -> __m256i {
         unsafe { _mm256_add_epi32(a, b) }
     }
     #[inline(always)]
-    fn imul(a: __m256i, b: __m256i) -> __m256i {
+    unsafe fn imul(a: __m256i, b: __m256i) -> __m256i {
         unsafe { _mm256_mullo_epi32(a, b) }
     }
     #[inline(always)]
-    fn ilt(a: __m256i, b: __m256i) -> __m256 {
+    unsafe fn ilt(a: __m256i, b: __m256i) -> __m256 {
         unsafe { _mm256_castsi256_ps(_mm256_cmpgt_epi32(b, a)) }
     }
     #[inline(always)]
-    fn iselect(m: __m256, t: __m256i, f: __m256i) -> __m256i {
+    unsafe fn iselect(m: __m256, t: __m256i, f: __m256i) -> __m256i {
         unsafe { _mm256_castps_si256(_mm256_blendv_ps(_mm256_castsi256_ps(f), _mm256_castsi256_ps(t), m)) }
     }
     #[inline(always)]
-    fn to_int(a: __m256) -> __m256i {
+    unsafe fn to_int(a: __m256) -> __m256i {
         unsafe { _mm256_cvttps_epi32(a) }
     }
     #[inline(always)]
-    fn to_float(a: __m256i) -> __m256 {
+    unsafe fn to_float(a: __m256i) -> __m256 {
         unsafe { _mm256_cvtepi32_ps(a) }
     }
     #[inline(always)]

@@ -21,117 +21,117 @@ unsafe impl Lanes for Avx512 {
     type M = __mmask16;
 
     #[inline(always)]
-    fn splat(x: f32) -> __m512 {
+    unsafe fn splat(x: f32) -> __m512 {
         unsafe { _mm512_set1_ps(x) }
     }
     #[inline(always)]
-    fn load(a: &[f32], at: usize) -> __m512 {
+    unsafe fn load(a: &[f32], at: usize) -> __m512 {
         assert!(at + 16 <= a.len());
         // SAFETY: 16 floats from `at` lie inside `a`.
         unsafe { _mm512_loadu_ps(a.as_ptr().add(at)) }
     }
     #[inline(always)]
-    fn store(v: __m512, a: &mut [f32], at: usize) {
+    unsafe fn store(v: __m512, a: &mut [f32], at: usize) {
         assert!(at + 16 <= a.len());
         // SAFETY: as in `load`.
         unsafe { _mm512_storeu_ps(a.as_mut_ptr().add(at), v) }
     }
     #[inline(always)]
-    fn add(a: __m512, b: __m512) -> __m512 {
+    unsafe fn add(a: __m512, b: __m512) -> __m512 {
         unsafe { _mm512_add_ps(a, b) }
     }
     #[inline(always)]
-    fn sub(a: __m512, b: __m512) -> __m512 {
+    unsafe fn sub(a: __m512, b: __m512) -> __m512 {
         unsafe { _mm512_sub_ps(a, b) }
     }
     #[inline(always)]
-    fn mul(a: __m512, b: __m512) -> __m512 {
+    unsafe fn mul(a: __m512, b: __m512) -> __m512 {
         unsafe { _mm512_mul_ps(a, b) }
     }
     #[inline(always)]
-    fn div(a: __m512, b: __m512) -> __m512 {
+    unsafe fn div(a: __m512, b: __m512) -> __m512 {
         unsafe { _mm512_div_ps(a, b) }
     }
     #[inline(always)]
-    fn sqrt(a: __m512) -> __m512 {
+    unsafe fn sqrt(a: __m512) -> __m512 {
         unsafe { _mm512_sqrt_ps(a) }
     }
     #[inline(always)]
-    fn max(a: __m512, b: __m512) -> __m512 {
+    unsafe fn max(a: __m512, b: __m512) -> __m512 {
         unsafe { _mm512_max_ps(a, b) }
     }
     #[inline(always)]
-    fn min(a: __m512, b: __m512) -> __m512 {
+    unsafe fn min(a: __m512, b: __m512) -> __m512 {
         unsafe { _mm512_min_ps(a, b) }
     }
     #[inline(always)]
-    fn neg(a: __m512) -> __m512 {
+    unsafe fn neg(a: __m512) -> __m512 {
         unsafe { _mm512_castsi512_ps(_mm512_xor_si512(_mm512_castps_si512(a), _mm512_set1_epi32(i32::MIN))) }
     }
     #[inline(always)]
-    fn gt(a: __m512, b: __m512) -> __mmask16 {
+    unsafe fn gt(a: __m512, b: __m512) -> __mmask16 {
         unsafe { _mm512_cmp_ps_mask::<_CMP_GT_OQ>(a, b) }
     }
     #[inline(always)]
-    fn select(m: __mmask16, t: __m512, f: __m512) -> __m512 {
+    unsafe fn select(m: __mmask16, t: __m512, f: __m512) -> __m512 {
         unsafe { _mm512_mask_blend_ps(m, f, t) }
     }
     #[inline(always)]
-    fn and(a: __mmask16, b: __mmask16) -> __mmask16 {
+    unsafe fn and(a: __mmask16, b: __mmask16) -> __mmask16 {
         a & b
     }
     #[inline(always)]
-    fn and_not(a: __mmask16, b: __mmask16) -> __mmask16 {
+    unsafe fn and_not(a: __mmask16, b: __mmask16) -> __mmask16 {
         a & !b
     }
     #[inline(always)]
-    fn or(a: __mmask16, b: __mmask16) -> __mmask16 {
+    unsafe fn or(a: __mmask16, b: __mmask16) -> __mmask16 {
         a | b
     }
     #[inline(always)]
-    fn bits(m: __mmask16) -> u32 {
+    unsafe fn bits(m: __mmask16) -> u32 {
         m as u32
     }
     #[inline(always)]
-    fn from_bits(bits: u32) -> __mmask16 {
+    unsafe fn from_bits(bits: u32) -> __mmask16 {
         bits as __mmask16
     }
     #[inline(always)]
-    fn iand(a: __m512i, b: __m512i) -> __m512i {
+    unsafe fn iand(a: __m512i, b: __m512i) -> __m512i {
         unsafe { _mm512_and_si512(a, b) }
     }
     #[inline(always)]
-    fn ior(a: __m512i, b: __m512i) -> __m512i {
+    unsafe fn ior(a: __m512i, b: __m512i) -> __m512i {
         unsafe { _mm512_or_si512(a, b) }
     }
     #[inline(always)]
-    fn imax(a: __m512i, b: __m512i) -> __m512i {
+    unsafe fn imax(a: __m512i, b: __m512i) -> __m512i {
         unsafe { _mm512_max_epi32(a, b) }
     }
     #[inline(always)]
-    fn imin(a: __m512i, b: __m512i) -> __m512i {
+    unsafe fn imin(a: __m512i, b: __m512i) -> __m512i {
         unsafe { _mm512_min_epi32(a, b) }
     }
     #[inline(always)]
-    fn isub(a: __m512i, b: __m512i) -> __m512i {
+    unsafe fn isub(a: __m512i, b: __m512i) -> __m512i {
         unsafe { _mm512_sub_epi32(a, b) }
     }
     #[inline(always)]
-    fn shl(a: __m512i, n: u32) -> __m512i {
+    unsafe fn shl(a: __m512i, n: u32) -> __m512i {
         unsafe { _mm512_sllv_epi32(a, _mm512_set1_epi32(n as i32)) }
     }
     #[inline(always)]
-    fn sar(a: __m512i, n: u32) -> __m512i {
+    unsafe fn sar(a: __m512i, n: u32) -> __m512i {
         unsafe { _mm512_srav_epi32(a, _mm512_set1_epi32(n as i32)) }
     }
     #[inline(always)]
-    fn iload(a: &[i32], at: usize) -> __m512i {
+    unsafe fn iload(a: &[i32], at: usize) -> __m512i {
         assert!(at + 16 <= a.len());
         // SAFETY: 16 integers from `at` lie inside `a`.
         unsafe { _mm512_loadu_si512(a.as_ptr().add(at).cast()) }
     }
     #[inline(always)]
-    fn istore(v: __m512i, a: &mut [i32], at: usize) {
+    unsafe fn istore(v: __m512i, a: &mut [i32], at: usize) {
         assert!(at + 16 <= a.len());
         // SAFETY: as in `iload`.
         unsafe { _mm512_storeu_si512(a.as_mut_ptr().add(at).cast(), v) }
@@ -142,31 +142,31 @@ unsafe impl Lanes for Avx512 {
         unsafe { _mm512_mask_i32gather_epi32::<1>(_mm512_setzero_si512(), m, i, v.as_ptr().cast::<i32>()) }
     }
     #[inline(always)]
-    fn isplat(x: i32) -> __m512i {
+    unsafe fn isplat(x: i32) -> __m512i {
         unsafe { _mm512_set1_epi32(x) }
     }
     #[inline(always)]
-    fn iadd(a: __m512i, b: __m512i) -> __m512i {
+    unsafe fn iadd(a: __m512i, b: __m512i) -> __m512i {
         unsafe { _mm512_add_epi32(a, b) }
     }
     #[inline(always)]
-    fn imul(a: __m512i, b: __m512i) -> __m512i {
+    unsafe fn imul(a: __m512i, b: __m512i) -> __m512i {
         unsafe { _mm512_mullo_epi32(a, b) }
     }
     #[inline(always)]
-    fn ilt(a: __m512i, b: __m512i) -> __mmask16 {
+    unsafe fn ilt(a: __m512i, b: __m512i) -> __mmask16 {
         unsafe { _mm512_cmplt_epi32_mask(a, b) }
     }
     #[inline(always)]
-    fn iselect(m: __mmask16, t: __m512i, f: __m512i) -> __m512i {
+    unsafe fn iselect(m: __mmask16, t: __m512i, f: __m512i) -> __m512i {
         unsafe { _mm512_mask_blend_epi32(m, f, t) }
     }
     #[inline(always)]
-    fn to_int(a: __m512) -> __m512i {
+    unsafe fn to_int(a: __m512) -> __m512i {
         unsafe { _mm512_cvttps_epi32(a) }
     }
     #[inline(always)]
-    fn to_float(a: __m512i) -> __m512 {
+    unsafe fn to_float(a: __m512i) -> __m512 {
         unsafe { _mm512_cvtepi32_ps(a) }
     }
     #[inline(always)]

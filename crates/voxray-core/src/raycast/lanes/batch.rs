@@ -2,6 +2,12 @@
 //! rays' side by side), the read-only context of the volume and the lighting, and what the lanes
 //! computed for each sample.
 
+// The lanes' kernels are `unsafe fn`s whose every vector operation is an `unsafe` `Lanes`
+// method (it needs the instruction set): their bodies are the unsafe context, and each function
+// says what its caller guarantees. An `unsafe` block around each of the operations would say
+// nothing more.
+#![allow(unsafe_op_in_unsafe_fn)]
+
 use super::ops::{Lanes, low_lanes};
 use super::segment::SEGMENT;
 use crate::shade::KernelLight;
@@ -167,7 +173,7 @@ impl Batch {
 
 /// Lanes `at .. at + L::N` of a batch split at `split`: `lo` below it, `hi` from it on.
 #[inline(always)]
-pub(super) fn by_ray<L: Lanes>(split: usize, at: usize, lo: f32, hi: f32) -> L::F {
+pub(super) unsafe fn by_ray<L: Lanes>(split: usize, at: usize, lo: f32, hi: f32) -> L::F {
     let below = split.saturating_sub(at).min(L::N);
     if below == L::N {
         L::splat(lo)
@@ -182,7 +188,7 @@ pub(super) fn by_ray<L: Lanes>(split: usize, at: usize, lo: f32, hi: f32) -> L::
 /// Lanes `at .. at + L::N` of `batch`: their positions along `o + d·t`, `t = k·step`, in index
 /// space or (`scene`) in the scene, each on its ray's line.
 #[inline(always)]
-pub(super) fn batch_positions<L: Lanes>(batch: &Batch, at: usize, scene: bool) -> [L::F; 3] {
+pub(super) unsafe fn batch_positions<L: Lanes>(batch: &Batch, at: usize, scene: bool) -> [L::F; 3] {
     let ([a, b], s) = (&batch.lines, batch.split);
     let t = L::mul(L::load(&batch.k, at), by_ray::<L>(s, at, a.step, b.step));
     let ((oa, da), (ob, db)) =

@@ -9,6 +9,12 @@
 //! (past its last sample, or terminated early) or parked (in a gap of empty cells, for the walker
 //! lanes) takes the next ray waiting.
 
+// The lanes' kernels are `unsafe fn`s whose every vector operation is an `unsafe` `Lanes`
+// method (it needs the instruction set): their bodies are the unsafe context, and each function
+// says what its caller guarantees. An `unsafe` block around each of the operations would say
+// nothing more.
+#![allow(unsafe_op_in_unsafe_fn)]
+
 use super::batch::{Evaluated, LaneContext, RayLine, WIDE};
 use super::ops::Lanes;
 use super::segment::mean_or_lit;
@@ -424,13 +430,13 @@ struct Step<L: Lanes> {
 
 /// `a = b` in every lane.
 #[inline(always)]
-fn ieq<L: Lanes>(a: L::I, b: L::I) -> L::M {
+unsafe fn ieq<L: Lanes>(a: L::I, b: L::I) -> L::M {
     L::and_not(L::and_not(L::from_bits(u32::MAX), L::ilt(a, b)), L::ilt(b, a))
 }
 
 /// Keeps the lanes of `m` of `out` (opacity, diffuse, specular, colour) as their segment ends.
 #[inline(always)]
-fn keep_end<L: Lanes>(st: &mut PacketLanes, m: L::M, out: &Evaluated) {
+unsafe fn keep_end<L: Lanes>(st: &mut PacketLanes, m: L::M, out: &Evaluated) {
     let from: [&[f32; WIDE]; 10] = [
         &out.alpha,
         &out.diffuse[0],

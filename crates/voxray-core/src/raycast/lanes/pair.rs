@@ -2,6 +2,12 @@
 //! independent chains of dependent instructions (two gathers' waits, two divisions) are in flight
 //! together where one vector's chain would leave the core idle.
 
+// The lanes' kernels are `unsafe fn`s whose every vector operation is an `unsafe` `Lanes`
+// method (it needs the instruction set): their bodies are the unsafe context, and each function
+// says what its caller guarantees. An `unsafe` block around each of the operations would say
+// nothing more.
+#![allow(unsafe_op_in_unsafe_fn)]
+
 use std::marker::PhantomData;
 
 use super::ops::Lanes;
@@ -27,136 +33,136 @@ unsafe impl<L: Lanes> Lanes for Pair<L> {
     type M = [L::M; 2];
 
     #[inline(always)]
-    fn splat(x: f32) -> Self::F {
+    unsafe fn splat(x: f32) -> Self::F {
         let v = L::splat(x);
         [v, v]
     }
     #[inline(always)]
-    fn load(a: &[f32], at: usize) -> Self::F {
+    unsafe fn load(a: &[f32], at: usize) -> Self::F {
         [L::load(a, at), L::load(a, at + L::N)]
     }
     #[inline(always)]
-    fn store(v: Self::F, a: &mut [f32], at: usize) {
+    unsafe fn store(v: Self::F, a: &mut [f32], at: usize) {
         L::store(v[0], a, at);
         L::store(v[1], a, at + L::N);
     }
     #[inline(always)]
-    fn add(a: Self::F, b: Self::F) -> Self::F {
-        zip(a, b, L::add)
+    unsafe fn add(a: Self::F, b: Self::F) -> Self::F {
+        zip(a, b, |x, y| L::add(x, y))
     }
     #[inline(always)]
-    fn sub(a: Self::F, b: Self::F) -> Self::F {
-        zip(a, b, L::sub)
+    unsafe fn sub(a: Self::F, b: Self::F) -> Self::F {
+        zip(a, b, |x, y| L::sub(x, y))
     }
     #[inline(always)]
-    fn mul(a: Self::F, b: Self::F) -> Self::F {
-        zip(a, b, L::mul)
+    unsafe fn mul(a: Self::F, b: Self::F) -> Self::F {
+        zip(a, b, |x, y| L::mul(x, y))
     }
     #[inline(always)]
-    fn div(a: Self::F, b: Self::F) -> Self::F {
-        zip(a, b, L::div)
+    unsafe fn div(a: Self::F, b: Self::F) -> Self::F {
+        zip(a, b, |x, y| L::div(x, y))
     }
     #[inline(always)]
-    fn sqrt(a: Self::F) -> Self::F {
-        both(a, L::sqrt)
+    unsafe fn sqrt(a: Self::F) -> Self::F {
+        both(a, |x| L::sqrt(x))
     }
     #[inline(always)]
-    fn max(a: Self::F, b: Self::F) -> Self::F {
-        zip(a, b, L::max)
+    unsafe fn max(a: Self::F, b: Self::F) -> Self::F {
+        zip(a, b, |x, y| L::max(x, y))
     }
     #[inline(always)]
-    fn min(a: Self::F, b: Self::F) -> Self::F {
-        zip(a, b, L::min)
+    unsafe fn min(a: Self::F, b: Self::F) -> Self::F {
+        zip(a, b, |x, y| L::min(x, y))
     }
     #[inline(always)]
-    fn neg(a: Self::F) -> Self::F {
-        both(a, L::neg)
+    unsafe fn neg(a: Self::F) -> Self::F {
+        both(a, |x| L::neg(x))
     }
     #[inline(always)]
-    fn gt(a: Self::F, b: Self::F) -> Self::M {
-        zip(a, b, L::gt)
+    unsafe fn gt(a: Self::F, b: Self::F) -> Self::M {
+        zip(a, b, |x, y| L::gt(x, y))
     }
     #[inline(always)]
-    fn select(m: Self::M, t: Self::F, f: Self::F) -> Self::F {
+    unsafe fn select(m: Self::M, t: Self::F, f: Self::F) -> Self::F {
         [L::select(m[0], t[0], f[0]), L::select(m[1], t[1], f[1])]
     }
     #[inline(always)]
-    fn and(a: Self::M, b: Self::M) -> Self::M {
-        zip(a, b, L::and)
+    unsafe fn and(a: Self::M, b: Self::M) -> Self::M {
+        zip(a, b, |x, y| L::and(x, y))
     }
     #[inline(always)]
-    fn and_not(a: Self::M, b: Self::M) -> Self::M {
-        zip(a, b, L::and_not)
+    unsafe fn and_not(a: Self::M, b: Self::M) -> Self::M {
+        zip(a, b, |x, y| L::and_not(x, y))
     }
     #[inline(always)]
-    fn or(a: Self::M, b: Self::M) -> Self::M {
-        zip(a, b, L::or)
+    unsafe fn or(a: Self::M, b: Self::M) -> Self::M {
+        zip(a, b, |x, y| L::or(x, y))
     }
     #[inline(always)]
-    fn bits(m: Self::M) -> u32 {
+    unsafe fn bits(m: Self::M) -> u32 {
         L::bits(m[0]) | L::bits(m[1]) << L::N
     }
     #[inline(always)]
-    fn from_bits(bits: u32) -> Self::M {
+    unsafe fn from_bits(bits: u32) -> Self::M {
         let low = (1u32 << L::N) - 1;
         [L::from_bits(bits & low), L::from_bits((bits >> L::N) & low)]
     }
 
     #[inline(always)]
-    fn isplat(x: i32) -> Self::I {
+    unsafe fn isplat(x: i32) -> Self::I {
         let v = L::isplat(x);
         [v, v]
     }
     #[inline(always)]
-    fn iadd(a: Self::I, b: Self::I) -> Self::I {
-        zip(a, b, L::iadd)
+    unsafe fn iadd(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, |x, y| L::iadd(x, y))
     }
     #[inline(always)]
-    fn imul(a: Self::I, b: Self::I) -> Self::I {
-        zip(a, b, L::imul)
+    unsafe fn imul(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, |x, y| L::imul(x, y))
     }
     #[inline(always)]
-    fn ilt(a: Self::I, b: Self::I) -> Self::M {
-        zip(a, b, L::ilt)
+    unsafe fn ilt(a: Self::I, b: Self::I) -> Self::M {
+        zip(a, b, |x, y| L::ilt(x, y))
     }
     #[inline(always)]
-    fn iselect(m: Self::M, t: Self::I, f: Self::I) -> Self::I {
+    unsafe fn iselect(m: Self::M, t: Self::I, f: Self::I) -> Self::I {
         [L::iselect(m[0], t[0], f[0]), L::iselect(m[1], t[1], f[1])]
     }
     #[inline(always)]
-    fn iand(a: Self::I, b: Self::I) -> Self::I {
-        zip(a, b, L::iand)
+    unsafe fn iand(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, |x, y| L::iand(x, y))
     }
     #[inline(always)]
-    fn ior(a: Self::I, b: Self::I) -> Self::I {
-        zip(a, b, L::ior)
+    unsafe fn ior(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, |x, y| L::ior(x, y))
     }
     #[inline(always)]
-    fn imax(a: Self::I, b: Self::I) -> Self::I {
-        zip(a, b, L::imax)
+    unsafe fn imax(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, |x, y| L::imax(x, y))
     }
     #[inline(always)]
-    fn imin(a: Self::I, b: Self::I) -> Self::I {
-        zip(a, b, L::imin)
+    unsafe fn imin(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, |x, y| L::imin(x, y))
     }
     #[inline(always)]
-    fn isub(a: Self::I, b: Self::I) -> Self::I {
-        zip(a, b, L::isub)
+    unsafe fn isub(a: Self::I, b: Self::I) -> Self::I {
+        zip(a, b, |x, y| L::isub(x, y))
     }
     #[inline(always)]
-    fn shl(a: Self::I, n: u32) -> Self::I {
+    unsafe fn shl(a: Self::I, n: u32) -> Self::I {
         [L::shl(a[0], n), L::shl(a[1], n)]
     }
     #[inline(always)]
-    fn sar(a: Self::I, n: u32) -> Self::I {
+    unsafe fn sar(a: Self::I, n: u32) -> Self::I {
         [L::sar(a[0], n), L::sar(a[1], n)]
     }
     #[inline(always)]
-    fn iload(a: &[i32], at: usize) -> Self::I {
+    unsafe fn iload(a: &[i32], at: usize) -> Self::I {
         [L::iload(a, at), L::iload(a, at + L::N)]
     }
     #[inline(always)]
-    fn istore(v: Self::I, a: &mut [i32], at: usize) {
+    unsafe fn istore(v: Self::I, a: &mut [i32], at: usize) {
         L::istore(v[0], a, at);
         L::istore(v[1], a, at + L::N);
     }
@@ -166,12 +172,12 @@ unsafe impl<L: Lanes> Lanes for Pair<L> {
         unsafe { [L::gather_bytes(v, i[0], m[0]), L::gather_bytes(v, i[1], m[1])] }
     }
     #[inline(always)]
-    fn to_int(a: Self::F) -> Self::I {
-        both(a, L::to_int)
+    unsafe fn to_int(a: Self::F) -> Self::I {
+        both(a, |x| L::to_int(x))
     }
     #[inline(always)]
-    fn to_float(a: Self::I) -> Self::F {
-        both(a, L::to_float)
+    unsafe fn to_float(a: Self::I) -> Self::F {
+        both(a, |x| L::to_float(x))
     }
     #[inline(always)]
     unsafe fn gather_pair(v: &[u16], i: Self::I, m: Self::M) -> (Self::F, Self::F) {

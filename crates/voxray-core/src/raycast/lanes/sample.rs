@@ -2,6 +2,12 @@
 //! and of the gradient's taps, trilinear interpolation, and per-voxel colour, in the scalar
 //! sampler's operations and order.
 
+// The lanes' kernels are `unsafe fn`s whose every vector operation is an `unsafe` `Lanes`
+// method (it needs the instruction set): their bodies are the unsafe context, and each function
+// says what its caller guarantees. An `unsafe` block around each of the operations would say
+// nothing more.
+#![allow(unsafe_op_in_unsafe_fn)]
+
 use super::batch::LaneContext;
 use super::ops::Lanes;
 
@@ -81,7 +87,7 @@ pub(super) type OuterVoxels<L> = [(<L as Lanes>::F, <L as Lanes>::F); 4];
 /// The lanes whose cells `i` are interior (`0 < i < dims − 2` along every axis), where the
 /// gradient's taps one voxel below and two above lie inside the volume.
 #[inline(always)]
-pub(super) fn interior_cells<L: Lanes>(ctx: &LaneContext, i: &[L::I; 3]) -> L::M {
+pub(super) unsafe fn interior_cells<L: Lanes>(ctx: &LaneContext, i: &[L::I; 3]) -> L::M {
     let mut inside = L::from_bits(u32::MAX);
     for (&i, &n) in i.iter().zip(&ctx.dims) {
         inside = L::and(inside, L::and(L::ilt(L::isplat(0), i), L::ilt(L::iadd(i, L::isplat(2)), L::isplat(n))));
@@ -102,7 +108,7 @@ struct Cell<L: Lanes> {
 /// A lane without an x neighbour sits on the far x face, so its row index is at least 1 (dims ≥ 4)
 /// and the pair ending there exists.
 #[inline(always)]
-fn locate_cell<L: Lanes>(ctx: &LaneContext, q: [L::F; 3]) -> Cell<L> {
+unsafe fn locate_cell<L: Lanes>(ctx: &LaneContext, q: [L::F; 3]) -> Cell<L> {
     let zero = L::splat(0.0);
     let mut p = [zero; 3];
     let mut f = [zero; 3];
@@ -126,7 +132,7 @@ fn locate_cell<L: Lanes>(ctx: &LaneContext, q: [L::F; 3]) -> Cell<L> {
 
 /// [`trilinear`] from the cell's corners.
 #[inline(always)]
-fn interpolate<L: Lanes>(cell: Cell<L>, corners: [(L::F, L::F); 4]) -> Trilinear<L> {
+unsafe fn interpolate<L: Lanes>(cell: Cell<L>, corners: [(L::F, L::F); 4]) -> Trilinear<L> {
     let Cell { i, f, has_next, base, rows } = cell;
     let zi = L::isplat(0);
     let [c00, c10, c01, c11] = corners;
@@ -141,7 +147,7 @@ fn interpolate<L: Lanes>(cell: Cell<L>, corners: [(L::F, L::F); 4]) -> Trilinear
 }
 
 #[inline(always)]
-fn lerp<L: Lanes>(a: L::F, b: L::F, t: L::F) -> L::F {
+unsafe fn lerp<L: Lanes>(a: L::F, b: L::F, t: L::F) -> L::F {
     L::add(a, L::mul(t, L::sub(b, a)))
 }
 
@@ -164,13 +170,13 @@ pub(super) unsafe fn pair<L: Lanes>(
 }
 
 #[inline(always)]
-pub(super) fn lerp2<L: Lanes>(a: L::F, b: L::F, c: L::F, d: L::F, s: L::F, t: L::F) -> L::F {
+pub(super) unsafe fn lerp2<L: Lanes>(a: L::F, b: L::F, c: L::F, d: L::F, s: L::F, t: L::F) -> L::F {
     lerp::<L>(lerp::<L>(a, b, s), lerp::<L>(c, d, s), t)
 }
 
 /// One axis of `Sampler::gradient_interior` from its four layers.
 #[inline(always)]
-pub(super) fn axis<L: Lanes>(m1: L::F, c0: L::F, c1: L::F, c2: L::F, t: L::F) -> L::F {
+pub(super) unsafe fn axis<L: Lanes>(m1: L::F, c0: L::F, c1: L::F, c2: L::F, t: L::F) -> L::F {
     let one_t = L::sub(L::splat(1.0), t);
     L::mul(L::add(L::mul(one_t, L::sub(c1, m1)), L::mul(t, L::sub(c2, c0))), L::splat(0.5))
 }

@@ -2,6 +2,12 @@
 //! opacity interpolated, corrected and shaded with the ends' shading, as
 //! `Kernel::composite_segment` composites them.
 
+// The lanes' kernels are `unsafe fn`s whose every vector operation is an `unsafe` `Lanes`
+// method (it needs the instruction set): their bodies are the unsafe context, and each function
+// says what its caller guarantees. An `unsafe` block around each of the operations would say
+// nothing more.
+#![allow(unsafe_op_in_unsafe_fn)]
+
 use super::batch::{Evaluated, WIDE};
 use super::ops::Lanes;
 use super::weights::corrected;
@@ -69,7 +75,7 @@ pub(crate) unsafe fn segment_lanes<L: Lanes>(
 /// `(e + f) / 2` in the lanes of `both`, `e` in those of `only_e`, `f` elsewhere. (A function, not
 /// a closure: closures are not inlined into the `#[target_feature]` caller.)
 #[inline(always)]
-pub(super) fn mean_or_lit<L: Lanes>(both: L::M, only_e: L::M, e: L::F, f: L::F) -> L::F {
+pub(super) unsafe fn mean_or_lit<L: Lanes>(both: L::M, only_e: L::M, e: L::F, f: L::F) -> L::F {
     L::select(both, L::mul(L::add(e, f), L::splat(0.5)), L::select(only_e, e, f))
 }
 

@@ -3,6 +3,12 @@
 //! `Shader::shade`) and the material colour, for a batch of a ray's samples or for the points of
 //! rays in packets.
 
+// The lanes' kernels are `unsafe fn`s whose every vector operation is an `unsafe` `Lanes`
+// method (it needs the instruction set): their bodies are the unsafe context, and each function
+// says what its caller guarantees. An `unsafe` block around each of the operations would say
+// nothing more.
+#![allow(unsafe_op_in_unsafe_fn)]
+
 use super::batch::{Batch, Evaluated, LaneContext, batch_positions, by_ray};
 use super::ops::{Lanes, low_lanes};
 #[cfg(target_arch = "x86_64")]
@@ -298,6 +304,6 @@ pub(crate) unsafe fn evaluate_points<L: Lanes, const SHADE: bool>(
 }
 
 #[inline(always)]
-fn dot<L: Lanes>(a: [L::F; 3], b: [L::F; 3]) -> L::F {
+unsafe fn dot<L: Lanes>(a: [L::F; 3], b: [L::F; 3]) -> L::F {
     L::add(L::add(L::mul(a[0], b[0]), L::mul(a[1], b[1])), L::mul(a[2], b[2]))
 }

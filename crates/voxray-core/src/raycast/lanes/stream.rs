@@ -11,6 +11,12 @@
 //! exactly as [`super::leap`]'s lanes do ([`super::walk::walk_step`]: the same positions, cells,
 //! codes, corner codes and leap lengths).
 
+// The lanes' kernels are `unsafe fn`s whose every vector operation is an `unsafe` `Lanes`
+// method (it needs the instruction set): their bodies are the unsafe context, and each function
+// says what its caller guarantees. An `unsafe` block around each of the operations would say
+// nothing more.
+#![allow(unsafe_op_in_unsafe_fn)]
+
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 

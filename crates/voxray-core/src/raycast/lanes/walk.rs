@@ -6,6 +6,12 @@
 //! where the context has corner codes and its brick's is set (the packets' walk), by which it
 //! leaps; either way every sample it leaps over lies in an empty cell.
 
+// The lanes' kernels are `unsafe fn`s whose every vector operation is an `unsafe` `Lanes`
+// method (it needs the instruction set): their bodies are the unsafe context, and each function
+// says what its caller guarantees. An `unsafe` block around each of the operations would say
+// nothing more.
+#![allow(unsafe_op_in_unsafe_fn)]
+
 use super::batch::{LANES, RayLine};
 use super::ops::{Lanes, low_lanes};
 use crate::accel::intervals::LEAP_MARGIN;
@@ -227,7 +233,7 @@ unsafe fn code_bytes<L: Lanes>(codes: &[u8], i: L::I, m: L::M) -> L::I {
 /// The lanes whose codes `c` are an empty voxel's distance (1 ..= `MAX_DISTANCE`): those a walk
 /// leaps from.
 #[inline(always)]
-pub(crate) fn empty_codes<L: Lanes>(c: L::I) -> L::M {
+pub(crate) unsafe fn empty_codes<L: Lanes>(c: L::I) -> L::M {
     L::and(L::ilt(L::isplat(0), c), L::ilt(c, L::isplat(i32::from(crate::accel::NON_EMPTY))))
 }
 
@@ -238,7 +244,7 @@ pub(crate) fn empty_codes<L: Lanes>(c: L::I) -> L::M {
 /// walker's `f32` operations. Written out: a closure is not inlined into the
 /// `#[target_feature]` caller.
 #[inline(always)]
-pub(super) fn leap_samples<L: Lanes>(
+pub(super) unsafe fn leap_samples<L: Lanes>(
     c: L::I,
     p: &[L::F; 3],
     cell: &[L::F; 3],
@@ -251,7 +257,13 @@ pub(super) fn leap_samples<L: Lanes>(
 
 /// [`leap_samples`] with a distance of its own along each axis.
 #[inline(always)]
-fn leap_by<L: Lanes>(dist: &[L::F; 3], p: &[L::F; 3], cell: &[L::F; 3], along: &[L::F; 3], down: &[L::M; 3]) -> L::I {
+unsafe fn leap_by<L: Lanes>(
+    dist: &[L::F; 3],
+    p: &[L::F; 3],
+    cell: &[L::F; 3],
+    along: &[L::F; 3],
+    down: &[L::M; 3],
+) -> L::I {
     let mut room = *dist;
     for a in 0..3 {
         let f = L::select(down[a], L::sub(L::add(cell[a], L::splat(1.0)), p[a]), L::sub(p[a], cell[a]));
@@ -285,7 +297,7 @@ type CellIndex<L> = (<L as Lanes>::I, [[<L as Lanes>::F; 3]; 2], <L as Lanes>::I
 
 /// The cells of samples `k` of the lines `(o, d)` as [`cell_codes`] takes them.
 #[inline(always)]
-fn cell_index<L: Lanes>(ctx: &LeapContext, o: &[L::F; 3], d: &[L::F; 3], k: L::I) -> CellIndex<L> {
+unsafe fn cell_index<L: Lanes>(ctx: &LeapContext, o: &[L::F; 3], d: &[L::F; 3], k: L::I) -> CellIndex<L> {
     let three = L::isplat(3);
     let t = L::mul(L::to_float(k), L::splat(ctx.step));
     let mut i = [L::isplat(0); 3];

@@ -2,6 +2,12 @@
 //! (`OpacityCorrection::apply` where the lanes compute it exactly, exponent ½ or 1) and its shaded
 //! colour, as `Kernel::composite` weighs a sample.
 
+// The lanes' kernels are `unsafe fn`s whose every vector operation is an `unsafe` `Lanes`
+// method (it needs the instruction set): their bodies are the unsafe context, and each function
+// says what its caller guarantees. An `unsafe` block around each of the operations would say
+// nothing more.
+#![allow(unsafe_op_in_unsafe_fn)]
+
 use super::batch::Evaluated;
 use super::ops::Lanes;
 
@@ -24,7 +30,7 @@ pub(crate) unsafe fn weigh_lanes<L: Lanes>(half: bool, out: &mut Evaluated, at: 
 /// `OpacityCorrection::apply` in the lanes, where it is exact: `1 − √(1 − α)` (`half`: exponent ½)
 /// or `α` (exponent 1), and 1 at `α ≥ 1`.
 #[inline(always)]
-pub(super) fn corrected<L: Lanes>(half: bool, alpha: L::F) -> L::F {
+pub(super) unsafe fn corrected<L: Lanes>(half: bool, alpha: L::F) -> L::F {
     let one = L::splat(1.0);
     let c = if half { L::sub(one, L::sqrt(L::sub(one, alpha))) } else { alpha };
     L::select(L::gt(one, alpha), c, one)
