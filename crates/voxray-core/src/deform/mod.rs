@@ -24,10 +24,12 @@ use thiserror::Error;
 pub mod inverse;
 pub mod lattice;
 pub mod motion;
+pub mod paths;
 
 pub use inverse::{InverseError, InverseGap, InverseMethod};
 pub use lattice::Lattice;
 pub use motion::{Axis, ControlDisplacement, Motion, PointsFile};
+pub use paths::{Division, InverseRays};
 
 /// What is wrong with a deformation: its lattice, a motion, or a control-point file.
 #[derive(Debug, Error)]

@@ -243,6 +243,23 @@ impl<'a> Kernel<'a> {
         self.gradient_to_scene
     }
 
+    /// The ray in the volume's index space: its origin, and its displacement per unit of scene
+    /// distance (sample `k` lies at `origin + direction·(k·step)`).
+    pub fn index_ray(&self, ray: &Ray) -> (glam::DVec3, glam::DVec3) {
+        let (m, b) = self.index_from_scene;
+        (m * ray.origin + b, m * ray.dir)
+    }
+
+    /// The scene distance between samples.
+    pub fn step(&self) -> f64 {
+        self.step
+    }
+
+    /// The volume's voxels along each axis.
+    pub fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+
     /// The leap codes of the octant every ray of `rays` lies in (their index-space directions'
     /// signs agree), for the accelerated methods; `None` where they do not agree or no walk reads
     /// codes (the coding's own codes then serve).

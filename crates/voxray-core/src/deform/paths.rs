@@ -1,0 +1,113 @@
+//! Inverse rays (SPEC §8, §6.1–6.2.2): a pixel's straight ray through the deformed volume, mapped
+//! back into the volume as a polyline, each segment one straight [`Piece`] the kernel marches with
+//! every acceleration (`raycast::render_paths`).
+//!
+//! The straight ray `q(t) = o + d·t` runs through deformed space (the volume's index frame); at
+//! division points every few samples its position is mapped back by the inverse deformation, and
+//! consecutive points are joined by a piece whose sample `k` lies on the segment between them, so
+//! sample indices continue from piece to piece and each sample's scene position (for lights and the
+//! viewer) stays on the straight ray. Pieces are clipped to the volume's box (a sample outside it
+//! would read a border voxel). Where the lattice is unmoved the path is the straight ray itself.
+//!
+//! Built: fixed division (Fig. 6.14). Not yet built: adaptive division, bricks, opacity
+//! compensation, shading adjustment (each piece maps gradients as the undeformed scene does).
+
+use glam::DVec3;
+
+use super::{InverseMethod, Lattice};
+use crate::camera::Ray;
+use crate::raycast::{Kernel, Piece};
+
+/// How a deformed ray is cut into pieces.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Division {
+    /// A division point every so many voxels of the straight ray in deformed space (at least one
+    /// sample apart).
+    Fixed(f64),
+}
+
+/// A deformation as a renderer of paths sees it: the lattice, how points are mapped back, and
+/// how rays are divided.
+#[derive(Clone, Copy, Debug)]
+pub struct InverseRays<'l> {
+    /// The deformation.
+    pub lattice: &'l Lattice,
+    /// The inverse taken at the division points.
+    pub inverse: InverseMethod,
+    /// Where the division points lie.
+    pub division: Division,
+}
+
+impl InverseRays<'_> {
+    /// Pushes the pieces of pixel ray `ray`'s path through the deformed volume onto `out`, front
+    /// to back (as `raycast::PathOf` asks): none where it meets nothing.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(a <= b)` also rejects NaN
+    pub fn path(&self, kernel: &Kernel, ray: &Ray, out: &mut Vec<Piece>) {
+        if !self.lattice.is_deformed() {
+            out.extend(kernel.straight(ray));
+            return;
+        }
+        let (o, d) = kernel.index_ray(ray);
+        let step = kernel.step();
+        let dims = kernel.dims();
+        let hi = DVec3::new((dims[0] - 1) as f64, (dims[1] - 1) as f64, (dims[2] - 1) as f64);
+        // The deformed volume lies within the box grown by the largest displacement.
+        let grow = self.lattice.max_displacement() + 1.0;
+        let Some((t0, t1)) = slab(o, d, DVec3::splat(-grow), hi + grow, (ray.t_near, ray.t_far)) else { return };
+        let (k0, k1) = ((t0 / step).ceil(), (t1 / step).floor());
+        if !(k0 <= k1) || !k0.is_finite() || !k1.is_finite() {
+            return;
+        }
+        let (k0, k1) = (k0 as i64, k1 as i64);
+        let Division::Fixed(voxels) = self.division;
+        let per_sample = d.length() * step;
+        let every = ((voxels / per_sample).round() as i64).max(1);
+        let back = |k: i64| {
+            let q = o + d * (k as f64 * step);
+            self.inverse.invert(self.lattice, q).unwrap_or_else(|_| super::inverse::first_order(self.lattice, q))
+        };
+        let mut a = k0;
+        let mut pa = back(a);
+        while a <= k1 {
+            let b = (a + every).min(k1 + 1);
+            let pb = back(b);
+            // Samples a .. b (the last piece takes k1 too, as `b = k1 + 1`), on the segment pa → pb.
+            let dir = (pb - pa) / ((b - a) as f64 * step);
+            let origin = pa - dir * (a as f64 * step);
+            if let Some((t0, t1)) = slab(origin, dir, DVec3::ZERO, hi, (a as f64 * step, (b - 1) as f64 * step)) {
+                let (first, last) = ((t0 / step).ceil() as i64, (t1 / step).floor() as i64);
+                let piece = Piece::new(
+                    origin.as_vec3(),
+                    dir.as_vec3(),
+                    ray.origin.as_vec3(),
+                    ray.dir.as_vec3(),
+                    step as f32,
+                    (first.max(a), last.min(b - 1)),
+                    kernel.gradient_to_scene(),
+                );
+                out.extend(piece.ok());
+            }
+            (a, pa) = (b, pb);
+        }
+    }
+}
+
+/// The parameter range `t` within `range` where `o + d·t` lies in the box `[lo, hi]`, or `None`.
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(a <= b)` also rejects NaN
+fn slab(o: DVec3, d: DVec3, lo: DVec3, hi: DVec3, (mut t0, mut t1): (f64, f64)) -> Option<(f64, f64)> {
+    for a in 0..3 {
+        if d[a].abs() < 1e-300 {
+            if o[a] < lo[a] || o[a] > hi[a] {
+                return None;
+            }
+            continue;
+        }
+        let (mut ta, mut tb) = ((lo[a] - o[a]) / d[a], (hi[a] - o[a]) / d[a]);
+        if ta > tb {
+            std::mem::swap(&mut ta, &mut tb);
+        }
+        t0 = t0.max(ta);
+        t1 = t1.min(tb);
+    }
+    (t0 <= t1).then_some((t0, t1))
+}

@@ -1,0 +1,82 @@
+//! The deformed ray caster through the ray seam: unmoved control points give the undeformed
+//! render's bytes; control points all moved by one vector give the render of the volume moved by
+//! it (the inverse rays are the moved volume's rays, up to the `f32` rounding of each piece's
+//! line); a wave renders finite and differs from the undeformed image.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::sync::atomic::AtomicBool;
+
+use glam::DVec3;
+use voxray_core::accel::{Coding, Encoder};
+use voxray_core::camera::{Camera, Placement, Projection};
+use voxray_core::deform::{Division, InverseMethod, InverseRays, Lattice, Motion};
+use voxray_core::image::error_percent;
+use voxray_core::phantom;
+use voxray_core::raycast::{Frame, Kernel, Method, Piece, RenderSettings, Scene, render, render_paths};
+use voxray_core::shade::{Light, Material};
+use voxray_core::transfer::classify;
+
+fn deformed(scene: &Scene, cam: &Camera, size: (usize, usize), rays: &InverseRays) -> Frame {
+    let path = |k: &Kernel, r: &voxray_core::camera::Ray, out: &mut Vec<Piece>| rays.path(k, r, out);
+    render_paths(scene, cam, size, &path, &|_, _| {}, &AtomicBool::new(false)).unwrap().unwrap()
+}
+
+#[test]
+fn deformed_rays_follow_the_control_points() {
+    let v = phantom::shepp_logan(40);
+    let opacity = classify(&v, &phantom::default_transfer());
+    let coding = Coding::build(&opacity, Encoder::Taylor, 0.015);
+    let lights = [Light::Directional { towards: [0.3, 0.5, 0.8], color: [1.0; 3] }];
+    let size = (48, 40);
+    for method in [Method::Reference, Method::Old, Method::New] {
+        let settings = RenderSettings::with_method(method);
+        let scene = |placement: &Placement| {
+            Scene::new(&opacity, Some(&coding), &v.geometry(), placement, &lights, &Material::default(), settings)
+                .unwrap()
+        };
+        let at_rest = scene(&Placement::default());
+        let cam = Camera::orbit(
+            at_rest.center(),
+            at_rest.radius(),
+            35.0,
+            20.0,
+            1.3,
+            Projection::Perspective { fov_y_deg: 30.0 },
+        );
+        let straight = render(&at_rest, &cam, size.0, size.1);
+
+        // Unmoved control points: the undeformed bytes.
+        let mut lattice = Lattice::new(v.dims(), 8.0).unwrap();
+        let rays = InverseRays { lattice: &lattice, inverse: InverseMethod::Exact, division: Division::Fixed(4.0) };
+        assert!(deformed(&at_rest, &cam, size, &rays).image == straight.image, "{}: unmoved", method.name());
+
+        // Every control point moved by one vector: the moved volume, within the rounding of the
+        // pieces' lines (measured: 3e-4 % first-order, 7e-6 % exact; `new` 0.28 %).
+        let shift = DVec3::new(2.5, -1.5, 1.0);
+        lattice.set_each(|_, _| shift).unwrap();
+        let spacing = v.spacing();
+        let moved = scene(&Placement {
+            translate: [shift.x * spacing[0], shift.y * spacing[1], shift.z * spacing[2]],
+            ..Placement::default()
+        });
+        let truth = render(&moved, &cam, size.0, size.1);
+        for inverse in [InverseMethod::FirstOrder, InverseMethod::Exact] {
+            let rays = InverseRays { lattice: &lattice, inverse, division: Division::Fixed(4.0) };
+            let frame = deformed(&at_rest, &cam, size, &rays);
+            let err = error_percent(&truth.image, &frame.image);
+            // `new` takes no coherent segment across a piece's end: within its own error.
+            let bound = if method == Method::New { 0.5 } else { 0.01 };
+            assert!(err < bound, "{} {}: the moved volume differs by {err} %", method.name(), inverse.name());
+            assert!(error_percent(&straight.image, &frame.image) > 5.0, "the shift changed nothing");
+        }
+
+        // A circle wave: finite pixels, a different image.
+        let mut wave = Lattice::new(v.dims(), 8.0).unwrap();
+        "circle:amplitude=3".parse::<Motion>().unwrap().apply(&mut wave).unwrap();
+        let rays = InverseRays { lattice: &wave, inverse: InverseMethod::FirstOrder, division: Division::Fixed(2.0) };
+        let frame = deformed(&at_rest, &cam, size, &rays);
+        assert!(frame.image.pixels().iter().all(|p| p.iter().all(|c| c.is_finite())));
+        assert!(error_percent(&straight.image, &frame.image) > 1.0, "the wave changed nothing");
+    }
+}
