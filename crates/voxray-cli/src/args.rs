@@ -343,6 +343,27 @@ pub struct RenderArgs {
     #[arg(long, value_name = "METHOD", allow_hyphen_values = true)]
     pub method: Option<String>,
 
+    /// Deform the volume by moving its B-spline control lattice (SPEC §8), rays bent back into it:
+    /// circle:amplitude=A[,phase=P,frequency=F] (the seed's circle wave), sine:axis=x|y|z,amplitude=A[,…],
+    /// random:amplitude=A[,seed=S], or points:FILE (control-point displacements in voxels, JSON; the
+    /// README gives the format). Amplitudes in voxels, phases in radians.
+    #[arg(long, value_name = "MOTION", allow_hyphen_values = true)]
+    pub deform: Option<String>,
+
+    /// Subcube edge of the deformation's control lattice, in voxels. [default: 8]
+    #[arg(long, value_name = "VOXELS", value_parser = parse_positive, requires = "deform", allow_hyphen_values = true)]
+    pub subcube: Option<f64>,
+
+    /// How a deformed ray is cut into straight pieces: fixed:N, a division point every N voxels
+    /// (Fig. 6.14). [default: fixed:2]
+    #[arg(long, value_name = "fixed:N", requires = "deform", allow_hyphen_values = true)]
+    pub division: Option<String>,
+
+    /// The inverse of the deformation taken at the division points: first-order (eq. 6.6, the
+    /// dissertation's) or exact (Newton iteration). [default: first-order]
+    #[arg(long, value_name = "INVERSE", requires = "deform", allow_hyphen_values = true)]
+    pub inverse: Option<String>,
+
     /// EDC encoder for --method new: taylor (fast, the default), brute (exhaustive; slow), dir26
     /// (26 directions only; may miss thin structures). [default: taylor]
     #[arg(long, value_name = "ENCODER", allow_hyphen_values = true)]

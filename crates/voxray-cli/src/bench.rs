@@ -60,7 +60,7 @@ fn bound_report(
     for _ in 0..=frames {
         let (n, ms) = raycast::resample_bound(&scene, camera, w, h);
         bound.push(ms * 1e6 * threads / n.max(1) as f64);
-        let f = raycast::render(&scene, camera, w, h);
+        let f = session.render_scene(&scene, camera, (w, h))?;
         full.push(f.stats.time_ms * 1e6 * threads / f.stats.samples.max(1) as f64);
         samples = n;
     }
@@ -105,7 +105,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         for i in 0..=frames {
             // Frame 0 is the warm-up; an orbit starts its timed frames at az 0°.
             let k = if i == 0 { 0 } else { (i - 1) % views.len() };
-            let f = raycast::render(&scenes[k], &views[k].camera, w, h);
+            let f = session.render_scene(&scenes[k], &views[k].camera, (w, h))?;
             if i > 0 {
                 times.push(f.stats.time_ms);
                 samples.push(f.stats.samples);

@@ -40,20 +40,23 @@ pub struct CompareCmd {
 }
 
 /// Renders both scenes `frames` times each, alternating a and b so machine noise hits both alike,
-/// after one warm-up each; returns the last frame of each with its median time.
+/// after one warm-up each (through the session's deformation, where one is set); returns the last
+/// frame of each with its median time.
 fn timed_pair(
+    session: &voxray::Session,
     a: &raycast::Scene,
     b: &raycast::Scene,
     cam: &voxray_core::camera::Camera,
     (w, h): (usize, usize),
     frames: u32,
-) -> (Frame, Frame) {
-    let (mut fa, mut fb) = (raycast::render(a, cam, w, h), raycast::render(b, cam, w, h));
+) -> Result<(Frame, Frame)> {
+    let render = |s: &raycast::Scene| session.render_scene(s, cam, (w, h));
+    let (mut fa, mut fb) = (render(a)?, render(b)?);
     let (mut ta, mut tb) = (Vec::new(), Vec::new());
     for _ in 0..frames {
-        fa = raycast::render(a, cam, w, h);
+        fa = render(a)?;
         ta.push(fa.stats.time_ms);
-        fb = raycast::render(b, cam, w, h);
+        fb = render(b)?;
         tb.push(fb.stats.time_ms);
     }
     let median = |mut t: Vec<f64>| {
@@ -62,7 +65,7 @@ fn timed_pair(
     };
     fa.stats.time_ms = median(ta);
     fb.stats.time_ms = median(tb);
-    (fa, fb)
+    Ok((fa, fb))
 }
 
 /// Runs `voxray compare`.
@@ -78,7 +81,7 @@ pub fn run(cmd: CompareCmd) -> Result<()> {
         let view = job.views_of(session)?.into_iter().next().context("no view to render")?;
         let sa = job.scene(session, ma, &view.lights)?;
         let sb = job.scene(session, mb, &view.lights)?;
-        let (fa, fb) = timed_pair(&sa, &sb, &view.camera, (w, h), cmd.frames);
+        let (fa, fb) = timed_pair(session, &sa, &sb, &view.camera, (w, h), cmd.frames)?;
         let err = error_percent(&fa.image, &fb.image);
         let path = |s: &str| {
             let stem = cmd.output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();

@@ -7,6 +7,7 @@ use glam::DVec3;
 use voxray::{Preparation, Session};
 use voxray_core::accel::Encoder;
 use voxray_core::camera::{Camera, Placement, Projection};
+use voxray_core::deform::{self, Deformation, Division, InverseMethod, Lattice, Motion, PointsFile};
 use voxray_core::raycast::{
     self, Interpolation, Method, RayCasting, RenderSettings, Renderer, Scene, SegmentMode, Simd,
 };
@@ -332,7 +333,32 @@ impl Job {
         session.set_cache_dir((!self.args.no_cache).then(|| self.cache_dir()));
         session.set_placement(self.placement).context("the volume's placement (--rotate, --scale, --translate)")?;
         session.set_material(self.material);
+        session.set_deformation(self.deformation(session.volume())?).context("--deform")?;
         Ok(())
+    }
+
+    /// The deformation `--deform`, `--subcube`, `--division` and `--inverse` ask for, over `volume`.
+    fn deformation(&self, volume: &Volume) -> Result<Option<Deformation>> {
+        let Some(spec) = self.args.deform.as_deref() else { return Ok(None) };
+        let mut lattice = Lattice::new(volume.dims(), self.args.subcube.unwrap_or(deform::lattice::DEFAULT_SUBCUBE))
+            .context("--subcube")?;
+        let motion = match spec.strip_prefix("points:") {
+            Some(file) => {
+                let text = voxray_io::read_text(Path::new(file), 16 << 20, &ReadOptions::default())
+                    .with_context(|| format!("--deform points:{file}"))?;
+                PointsFile::from_json(&text)
+                    .and_then(|p| p.motion_for(&lattice))
+                    .with_context(|| format!("--deform points:{file}"))?
+            }
+            None => Motion::parse(spec).context("--deform")?,
+        };
+        motion.apply(&mut lattice).context("--deform")?;
+        let division = Division::parse(self.args.division.as_deref().unwrap_or("fixed:2"))
+            .map_err(anyhow::Error::msg)
+            .context("--division")?;
+        let inverse: InverseMethod =
+            self.args.inverse.as_deref().unwrap_or("first-order").parse().context("--inverse")?;
+        Ok(Some(Deformation { lattice, inverse, division }))
     }
 
     /// The views of the job, with cameras placed around the volume as it sits in the session's

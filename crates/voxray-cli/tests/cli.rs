@@ -274,3 +274,40 @@ fn help_explains_options_with_defaults() {
         assert!(help.contains(needle), "render --help lacks '{needle}'");
     }
 }
+
+/// `--deform` bends the rays: an image different from the undeformed one (and the same with an
+/// amplitude of 0), a control-point file read, and every bad deformation a clean error that says
+/// what to give.
+#[test]
+fn deform_renders_and_refuses_bad_deformations() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let base = ["render", "--phantom-size", "24", "--size", "24"];
+    fn with<'a>(base: &[&'a str], extra: &[&'a str]) -> Vec<&'a str> {
+        [base, extra].concat()
+    }
+    let with = |extra: &[&'static str]| with(&base, extra);
+    ok(d, &with(&["-o", "straight.png"]));
+    ok(d, &with(&["-o", "still.png", "--deform", "circle:amplitude=0"]));
+    ok(d, &with(&["-o", "wave.png", "--deform", "circle:amplitude=3", "--division", "fixed:1", "--inverse", "exact"]));
+    let read = |f: &str| std::fs::read(d.join(f)).unwrap();
+    assert_eq!(read("straight.png"), read("still.png"), "an amplitude of 0 moves nothing");
+    assert_ne!(read("straight.png"), read("wave.png"), "the wave changed nothing");
+    std::fs::write(d.join("points.json"), r#"{"subcube": 8, "points": [{"i": 2, "j": 2, "k": 2, "d": [2, 0, 0]}]}"#)
+        .unwrap();
+    ok(d, &with(&["-o", "points.png", "--deform", "points:points.json"]));
+    assert_ne!(read("straight.png"), read("points.png"), "the moved control point changed nothing");
+    for (args, says) in [
+        (vec!["--deform", "wave:amplitude=3"], "sine, circle, random"),
+        (vec!["--deform", "circle:amplitude=NaN"], "--deform"),
+        (vec!["--deform", "circle:amplitude=3", "--subcube", "1e9"], "--subcube"),
+        (vec!["--deform", "circle:amplitude=3", "--division", "fixed:0"], "positive"),
+        (vec!["--deform", "circle:amplitude=3", "--division", "adaptive"], "fixed:N"),
+        (vec!["--deform", "circle:amplitude=3", "--inverse", "newton"], "--inverse"),
+        (vec!["--deform", "points:missing.json"], "missing.json"),
+    ] {
+        let err = fails(d, &with(&[&["-o", "bad.png"][..], &args[..]].concat()));
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    assert!(!d.join("bad.png").exists(), "a refused deformation wrote an image");
+}

@@ -8,6 +8,7 @@ use std::time::Instant;
 use glam::DVec3;
 use voxray_core::accel::{Coding, Encoder};
 use voxray_core::camera::{Camera, Placement};
+use voxray_core::deform::Deformation;
 use voxray_core::filter::{Diffusion, FilterError};
 use voxray_core::raycast::{self, Frame, Method, RenderError, RenderSettings, Scene};
 use voxray_core::shade::{Light, Material};
@@ -50,6 +51,14 @@ pub enum Error {
         needed: u128,
         /// The budget.
         budget: u64,
+    },
+    /// The deformation does not fit the session's volume.
+    #[error("the deformation's lattice is for {lattice:?} voxels but the volume has {volume:?}")]
+    DeformationMismatch {
+        /// The lattice's volume dims.
+        lattice: [usize; 3],
+        /// The session volume's.
+        volume: [usize; 3],
     },
     /// The render was cancelled through its [`Cancel`] flag before it finished.
     #[error("the render was cancelled")]
@@ -109,6 +118,8 @@ pub struct Session {
     opacity: Option<OpacityVolume>,
     /// The codings made so far: `Encoder::None`'s for method `old`, `encoder`'s for `new`.
     codings: Vec<Coding>,
+    /// The deformation rendered through, where one is set.
+    deformation: Option<Deformation>,
 }
 
 /// The coherence bound [`Session::new`] starts with (BENCH.md's).
@@ -135,6 +146,7 @@ impl Session {
             filtered: None,
             opacity: None,
             codings: Vec::new(),
+            deformation: None,
         }
     }
 
@@ -271,6 +283,47 @@ impl Session {
         self.material = material;
     }
 
+    /// Renders `scene` (one of this session's, [`Session::scene`]) seen by `camera` into a
+    /// `width × height` frame, through the session's deformation where one is set: for benchmarks
+    /// and comparisons that render a scene many times (no cancel flag, no checks beyond the
+    /// scene's).
+    pub fn render_scene(&self, scene: &Scene, camera: &Camera, size: (usize, usize)) -> Result<Frame, Error> {
+        self.frame(scene, camera, size, &|_, _| {}, &AtomicBool::new(false))?.ok_or(Error::Cancelled)
+    }
+
+    /// A frame of `scene`, straight or through the deformation; `None` where `cancel` was set.
+    fn frame(
+        &self,
+        scene: &Scene,
+        camera: &Camera,
+        (width, height): (usize, usize),
+        progress: &(dyn Fn(usize, usize) + Sync),
+        cancel: &AtomicBool,
+    ) -> Result<Option<Frame>, Error> {
+        Ok(match &self.deformation {
+            None => raycast::render_cancellable(scene, camera, width, height, progress, cancel),
+            Some(d) => {
+                let rays = d.rays();
+                let path = |k: &raycast::Kernel, r: &voxray_core::camera::Ray, out: &mut Vec<raycast::Piece>| {
+                    rays.path(k, r, out)
+                };
+                raycast::render_paths(scene, camera, (width, height), &path, progress, cancel)?
+            }
+        })
+    }
+
+    /// Renders through `deformation` (its rays bent back into the volume), or undeformed with
+    /// `None`. The lattice must be the session volume's.
+    pub fn set_deformation(&mut self, deformation: Option<Deformation>) -> Result<(), Error> {
+        if let Some(d) = &deformation
+            && d.lattice.dims() != self.volume.dims()
+        {
+            return Err(Error::DeformationMismatch { lattice: d.lattice.dims(), volume: self.volume.dims() });
+        }
+        self.deformation = deformation;
+        Ok(())
+    }
+
     /// The centre of the volume's box in the scene and the radius of the sphere about it that
     /// holds the box: where an orbit camera looks, and how far it stands.
     pub fn bounds(&self) -> (DVec3, f64) {
@@ -387,7 +440,7 @@ impl Session {
         self.prepare(settings.method())?;
         let scene = self.scene(settings, &self.lights)?;
         scene.check_work(width, height)?;
-        raycast::render_cancellable(&scene, camera, width, height, progress, &cancel.0).ok_or(Error::Cancelled)
+        self.frame(&scene, camera, (width, height), progress, &cancel.0)?.ok_or(Error::Cancelled)
     }
 }
 

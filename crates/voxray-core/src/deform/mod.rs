@@ -29,7 +29,7 @@ pub mod paths;
 pub use inverse::{InverseError, InverseGap, InverseMethod};
 pub use lattice::Lattice;
 pub use motion::{Axis, ControlDisplacement, Motion, PointsFile};
-pub use paths::{Division, InverseRays};
+pub use paths::{Deformation, Division, InverseRays};
 
 /// What is wrong with a deformation: its lattice, a motion, or a control-point file.
 #[derive(Debug, Error)]

@@ -26,6 +26,40 @@ pub enum Division {
     Fixed(f64),
 }
 
+impl Division {
+    /// Parses the command-line form `fixed:N` (a division point every N voxels, N > 0).
+    pub fn parse(s: &str) -> Result<Division, String> {
+        match s.trim().split_once(':') {
+            Some(("fixed", n)) => match n.trim().parse::<f64>() {
+                Ok(v) if v > 0.0 && v.is_finite() && v <= 1e6 => Ok(Division::Fixed(v)),
+                _ => Err(format!("the fixed division's length must be a positive number of voxels, not '{n}'")),
+            },
+            _ => Err(format!(
+                "unknown division '{s}'; must be fixed:N (a division point every N voxels; adaptive and \
+                 bricks are not built yet)"
+            )),
+        }
+    }
+}
+
+/// A deformation to render: its lattice, the inverse taken and the division of rays.
+#[derive(Clone, Debug)]
+pub struct Deformation {
+    /// The control lattice, moved.
+    pub lattice: Lattice,
+    /// The inverse taken at the division points.
+    pub inverse: InverseMethod,
+    /// Where the division points lie.
+    pub division: Division,
+}
+
+impl Deformation {
+    /// The inverse rays of this deformation.
+    pub fn rays(&self) -> InverseRays<'_> {
+        InverseRays { lattice: &self.lattice, inverse: self.inverse, division: self.division }
+    }
+}
+
 /// A deformation as a renderer of paths sees it: the lattice, how points are mapped back, and
 /// how rays are divided.
 #[derive(Clone, Copy, Debug)]
