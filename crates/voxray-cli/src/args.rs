@@ -359,6 +359,12 @@ pub struct RenderArgs {
     #[arg(long, value_name = "fixed:N", requires = "deform", allow_hyphen_values = true)]
     pub division: Option<String>,
 
+    /// The deformed-point cache: the inverse evaluated once on a grid every 2 voxels and
+    /// interpolated at the division points (on, the default; off evaluates the lattice at every
+    /// one).
+    #[arg(long, value_name = "on|off", requires = "deform", allow_hyphen_values = true)]
+    pub point_cache: Option<String>,
+
     /// The inverse of the deformation taken at the division points: first-order (eq. 6.6, the
     /// dissertation's) or exact (Newton iteration). [default: first-order]
     #[arg(long, value_name = "INVERSE", requires = "deform", allow_hyphen_values = true)]

@@ -358,7 +358,15 @@ impl Job {
             .context("--division")?;
         let inverse: InverseMethod =
             self.args.inverse.as_deref().unwrap_or("first-order").parse().context("--inverse")?;
-        Ok(Some(Deformation { lattice, inverse, division }))
+        let cache = match self.args.point_cache.as_deref().unwrap_or("on") {
+            "on" => Some(
+                deform::PointCache::build(&lattice, inverse, 2.0)
+                    .context("--point-cache: the grid would be too large for this volume; use --point-cache off")?,
+            ),
+            "off" => None,
+            s => bail!("unknown --point-cache '{s}'; must be one of: on, off"),
+        };
+        Ok(Some(Deformation { lattice, inverse, division, cache }))
     }
 
     /// The views of the job, with cameras placed around the volume as it sits in the session's

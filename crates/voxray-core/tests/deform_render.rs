@@ -10,7 +10,7 @@ use std::sync::atomic::AtomicBool;
 use glam::DVec3;
 use voxray_core::accel::{Coding, Encoder};
 use voxray_core::camera::{Camera, Placement, Projection};
-use voxray_core::deform::{Division, InverseMethod, InverseRays, Lattice, Motion};
+use voxray_core::deform::{Division, InverseMethod, InverseRays, Lattice, Motion, PointCache};
 use voxray_core::image::error_percent;
 use voxray_core::phantom;
 use voxray_core::raycast::{Frame, Kernel, Method, Piece, RenderSettings, Scene, render, render_paths};
@@ -48,7 +48,7 @@ fn deformed_rays_follow_the_control_points() {
 
         // Unmoved control points: the undeformed bytes.
         let mut lattice = Lattice::new(v.dims(), 8.0).unwrap();
-        let rays = InverseRays { lattice: &lattice, inverse: InverseMethod::Exact, division: Division::Fixed(4.0) };
+        let rays = InverseRays::new(&lattice, InverseMethod::Exact, Division::Fixed(4.0), None);
         assert!(deformed(&at_rest, &cam, size, &rays).image == straight.image, "{}: unmoved", method.name());
 
         // Every control point moved by one vector: the moved volume, within the rounding of the
@@ -62,7 +62,7 @@ fn deformed_rays_follow_the_control_points() {
         });
         let truth = render(&moved, &cam, size.0, size.1);
         for inverse in [InverseMethod::FirstOrder, InverseMethod::Exact] {
-            let rays = InverseRays { lattice: &lattice, inverse, division: Division::Fixed(4.0) };
+            let rays = InverseRays::new(&lattice, inverse, Division::Fixed(4.0), None);
             let frame = deformed(&at_rest, &cam, size, &rays);
             let err = error_percent(&truth.image, &frame.image);
             // `new` takes no coherent segment across a piece's end: within its own error.
@@ -74,9 +74,14 @@ fn deformed_rays_follow_the_control_points() {
         // A circle wave: finite pixels, a different image.
         let mut wave = Lattice::new(v.dims(), 8.0).unwrap();
         "circle:amplitude=3".parse::<Motion>().unwrap().apply(&mut wave).unwrap();
-        let rays = InverseRays { lattice: &wave, inverse: InverseMethod::FirstOrder, division: Division::Fixed(2.0) };
+        let rays = InverseRays::new(&wave, InverseMethod::FirstOrder, Division::Fixed(2.0), None);
         let frame = deformed(&at_rest, &cam, size, &rays);
         assert!(frame.image.pixels().iter().all(|p| p.iter().all(|c| c.is_finite())));
         assert!(error_percent(&straight.image, &frame.image) > 1.0, "the wave changed nothing");
+        // The point cache: the same image within a fraction of the wave's own change.
+        let cache = PointCache::build(&wave, InverseMethod::FirstOrder, 2.0).unwrap();
+        let cached = InverseRays::new(&wave, InverseMethod::FirstOrder, Division::Fixed(2.0), Some(&cache));
+        let err = error_percent(&frame.image, &deformed(&at_rest, &cam, size, &cached).image);
+        assert!(err < 0.5, "{}: the cache changes the image by {err} %", method.name());
     }
 }

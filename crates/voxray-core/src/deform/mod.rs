@@ -21,11 +21,13 @@
 
 use thiserror::Error;
 
+pub mod cache;
 pub mod inverse;
 pub mod lattice;
 pub mod motion;
 pub mod paths;
 
+pub use cache::PointCache;
 pub use inverse::{InverseError, InverseGap, InverseMethod};
 pub use lattice::Lattice;
 pub use motion::{Axis, ControlDisplacement, Motion, PointsFile};

@@ -14,7 +14,7 @@
 
 use glam::DVec3;
 
-use super::{InverseMethod, Lattice};
+use super::{InverseMethod, Lattice, PointCache};
 use crate::camera::Ray;
 use crate::raycast::{Kernel, Piece};
 
@@ -51,12 +51,14 @@ pub struct Deformation {
     pub inverse: InverseMethod,
     /// Where the division points lie.
     pub division: Division,
+    /// The inverse on a grid, interpolated at the division points, where one is made.
+    pub cache: Option<PointCache>,
 }
 
 impl Deformation {
     /// The inverse rays of this deformation.
     pub fn rays(&self) -> InverseRays<'_> {
-        InverseRays { lattice: &self.lattice, inverse: self.inverse, division: self.division }
+        InverseRays::new(&self.lattice, self.inverse, self.division, self.cache.as_ref())
     }
 }
 
@@ -64,12 +66,28 @@ impl Deformation {
 /// how rays are divided.
 #[derive(Clone, Copy, Debug)]
 pub struct InverseRays<'l> {
-    /// The deformation.
-    pub lattice: &'l Lattice,
-    /// The inverse taken at the division points.
-    pub inverse: InverseMethod,
-    /// Where the division points lie.
-    pub division: Division,
+    lattice: &'l Lattice,
+    inverse: InverseMethod,
+    division: Division,
+    cache: Option<&'l PointCache>,
+    /// How far the deformed volume reaches beyond its box, and whether anything moved: read
+    /// once, not per ray (each is a pass over the lattice).
+    grow: f64,
+    deformed: bool,
+}
+
+impl<'l> InverseRays<'l> {
+    /// The rays through `lattice`, mapped back by `inverse` (or interpolated from `cache`, made
+    /// from the same lattice) at the points `division` places.
+    pub fn new(
+        lattice: &'l Lattice,
+        inverse: InverseMethod,
+        division: Division,
+        cache: Option<&'l PointCache>,
+    ) -> InverseRays<'l> {
+        let (grow, deformed) = (lattice.max_displacement() + 1.0, lattice.is_deformed());
+        InverseRays { lattice, inverse, division, cache, grow, deformed }
+    }
 }
 
 impl InverseRays<'_> {
@@ -77,7 +95,7 @@ impl InverseRays<'_> {
     /// to back (as `raycast::PathOf` asks): none where it meets nothing.
     #[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(a <= b)` also rejects NaN
     pub fn path(&self, kernel: &Kernel, ray: &Ray, out: &mut Vec<Piece>) {
-        if !self.lattice.is_deformed() {
+        if !self.deformed {
             out.extend(kernel.straight(ray));
             return;
         }
@@ -86,7 +104,7 @@ impl InverseRays<'_> {
         let dims = kernel.dims();
         let hi = DVec3::new((dims[0] - 1) as f64, (dims[1] - 1) as f64, (dims[2] - 1) as f64);
         // The deformed volume lies within the box grown by the largest displacement.
-        let grow = self.lattice.max_displacement() + 1.0;
+        let grow = self.grow;
         let Some((t0, t1)) = slab(o, d, DVec3::splat(-grow), hi + grow, (ray.t_near, ray.t_far)) else { return };
         let (k0, k1) = ((t0 / step).ceil(), (t1 / step).floor());
         if !(k0 <= k1) || !k0.is_finite() || !k1.is_finite() {
@@ -98,7 +116,13 @@ impl InverseRays<'_> {
         let every = ((voxels / per_sample).round() as i64).max(1);
         let back = |k: i64| {
             let q = o + d * (k as f64 * step);
-            self.inverse.invert(self.lattice, q).unwrap_or_else(|_| super::inverse::first_order(self.lattice, q))
+            match self.cache {
+                Some(cache) => cache.invert(q),
+                None => self
+                    .inverse
+                    .invert(self.lattice, q)
+                    .unwrap_or_else(|_| super::inverse::first_order(self.lattice, q)),
+            }
         };
         let mut a = k0;
         let mut pa = back(a);
