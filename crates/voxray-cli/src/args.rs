@@ -365,6 +365,12 @@ pub struct RenderArgs {
     #[arg(long, value_name = "on|off", requires = "deform", allow_hyphen_values = true)]
     pub point_cache: Option<String>,
 
+    /// Shading adjustment: normals follow the deformation (the inverse transpose of its Jacobian,
+    /// §6.3 with Barr's rule), or stay as in the undeformed volume (off, the default for now: the
+    /// adjusted pieces are marched one sample at a time, several times slower).
+    #[arg(long, value_name = "on|off", requires = "deform", allow_hyphen_values = true)]
+    pub shading_adjust: Option<String>,
+
     /// The inverse of the deformation taken at the division points: first-order (eq. 6.6, the
     /// dissertation's) or exact (Newton iteration). [default: first-order]
     #[arg(long, value_name = "INVERSE", requires = "deform", allow_hyphen_values = true)]

@@ -366,7 +366,12 @@ impl Job {
             "off" => None,
             s => bail!("unknown --point-cache '{s}'; must be one of: on, off"),
         };
-        Ok(Some(Deformation { lattice, inverse, division, cache }))
+        let shading = match self.args.shading_adjust.as_deref().unwrap_or("off") {
+            "on" => true,
+            "off" => false,
+            s => bail!("unknown --shading-adjust '{s}'; must be one of: on, off"),
+        };
+        Ok(Some(Deformation { lattice, inverse, division, cache, shading }))
     }
 
     /// The views of the job, with cameras placed around the volume as it sits in the session's

@@ -290,6 +290,10 @@ fn deform_renders_and_refuses_bad_deformations() {
     ok(d, &with(&["-o", "straight.png"]));
     ok(d, &with(&["-o", "still.png", "--deform", "circle:amplitude=0"]));
     ok(d, &with(&["-o", "wave.png", "--deform", "circle:amplitude=3", "--division", "fixed:1", "--inverse", "exact"]));
+    ok(
+        d,
+        &with(&["-o", "lit.png", "--deform", "circle:amplitude=3", "--shading-adjust", "on", "--point-cache", "off"]),
+    );
     let read = |f: &str| std::fs::read(d.join(f)).unwrap();
     assert_eq!(read("straight.png"), read("still.png"), "an amplitude of 0 moves nothing");
     assert_ne!(read("straight.png"), read("wave.png"), "the wave changed nothing");
@@ -305,6 +309,8 @@ fn deform_renders_and_refuses_bad_deformations() {
         (vec!["--deform", "circle:amplitude=3", "--division", "adaptive"], "fixed:N"),
         (vec!["--deform", "circle:amplitude=3", "--inverse", "newton"], "--inverse"),
         (vec!["--deform", "points:missing.json"], "missing.json"),
+        (vec!["--deform", "circle:amplitude=3", "--shading-adjust", "maybe"], "on, off"),
+        (vec!["--deform", "circle:amplitude=3", "--point-cache", "maybe"], "on, off"),
     ] {
         let err = fails(d, &with(&[&["-o", "bad.png"][..], &args[..]].concat()));
         assert!(err.contains(says), "{args:?}: {err}");

@@ -85,3 +85,38 @@ fn deformed_rays_follow_the_control_points() {
         assert!(err < 0.5, "{}: the cache changes the image by {err} %", method.name());
     }
 }
+
+/// Shading adjustment: control points moved by a rotation about the volume's centre (an affine
+/// motion the B-spline reproduces exactly) render as the rotated volume with the adjustment on,
+/// normals turned by the inverse transpose of the Jacobian; with it off the normals stay unturned
+/// and the shading differs (the test shows the adjustment matters). The exact inverse, since the
+/// first-order one does not undo a rotation.
+#[test]
+fn shading_adjustment_turns_the_normals_with_the_volume() {
+    let v = phantom::shepp_logan(40);
+    let opacity = classify(&v, &phantom::default_transfer());
+    let coding = Coding::build(&opacity, Encoder::Taylor, 0.015);
+    let lights = [Light::Directional { towards: [0.9, 0.1, 0.4], color: [1.0; 3] }];
+    let size = (40, 36);
+    let angle = 25.0f64;
+    let settings = RenderSettings::with_method(Method::Old);
+    let scene = |placement: &Placement| {
+        Scene::new(&opacity, Some(&coding), &v.geometry(), placement, &lights, &Material::default(), settings).unwrap()
+    };
+    let at_rest = scene(&Placement::default());
+    let turned = scene(&Placement { rotate_deg: [0.0, 0.0, angle], ..Placement::default() });
+    let cam =
+        Camera::orbit(at_rest.center(), at_rest.radius(), 20.0, 35.0, 1.3, Projection::Perspective { fov_y_deg: 30.0 });
+    let truth = render(&turned, &cam, size.0, size.1);
+    let d = v.dims();
+    let c = DVec3::new((d[0] - 1) as f64, (d[1] - 1) as f64, (d[2] - 1) as f64) * 0.5;
+    let r = glam::DMat3::from_rotation_z(angle.to_radians());
+    let mut lattice = Lattice::new(d, 8.0).unwrap();
+    lattice.set_each(|_, x| r * (x - c) + c - x).unwrap();
+    let rays = InverseRays::new(&lattice, InverseMethod::Exact, Division::Fixed(2.0), None);
+    let on = error_percent(&truth.image, &deformed(&at_rest, &cam, size, &rays.adjusting_shading(true)).image);
+    let off = error_percent(&truth.image, &deformed(&at_rest, &cam, size, &rays).image);
+    // Measured: 3e-7 % adjusted, 7.3 % not.
+    assert!(on < 0.01, "adjusted: {on} % from the rotated volume");
+    assert!(off > 2.0 * on && off > 1.0, "unadjusted {off} % against adjusted {on} %: the adjustment does not matter");
+}

@@ -9,8 +9,13 @@
 //! viewer) stays on the straight ray. Pieces are clipped to the volume's box (a sample outside it
 //! would read a border voxel). Where the lattice is unmoved the path is the straight ray itself.
 //!
-//! Built: fixed division (Fig. 6.14). Not yet built: adaptive division, bricks, opacity
-//! compensation, shading adjustment (each piece maps gradients as the undeformed scene does).
+//! Shading adjustment (§6.3, with Barr's rule as SPEC §8 says): a piece maps gradients through the
+//! inverse transpose of the deformation's Jacobian at its middle, then as the scene does; where
+//! the map is singular there, the piece keeps the previous piece's map (the undeformed one at the
+//! ray's start). Pieces with maps of their own are marched one sample at a time.
+//!
+//! Built: fixed division (Fig. 6.14), shading adjustment. Not yet built: adaptive division,
+//! bricks, opacity compensation.
 
 use glam::DVec3;
 
@@ -53,12 +58,15 @@ pub struct Deformation {
     pub division: Division,
     /// The inverse on a grid, interpolated at the division points, where one is made.
     pub cache: Option<PointCache>,
+    /// Whether normals follow the deformation (shading adjustment).
+    pub shading: bool,
 }
 
 impl Deformation {
     /// The inverse rays of this deformation.
     pub fn rays(&self) -> InverseRays<'_> {
         InverseRays::new(&self.lattice, self.inverse, self.division, self.cache.as_ref())
+            .adjusting_shading(self.shading)
     }
 }
 
@@ -74,6 +82,7 @@ pub struct InverseRays<'l> {
     /// once, not per ray (each is a pass over the lattice).
     grow: f64,
     deformed: bool,
+    shading: bool,
 }
 
 impl<'l> InverseRays<'l> {
@@ -86,7 +95,12 @@ impl<'l> InverseRays<'l> {
         cache: Option<&'l PointCache>,
     ) -> InverseRays<'l> {
         let (grow, deformed) = (lattice.max_displacement() + 1.0, lattice.is_deformed());
-        InverseRays { lattice, inverse, division, cache, grow, deformed }
+        InverseRays { lattice, inverse, division, cache, grow, deformed, shading: false }
+    }
+
+    /// These rays with shading adjustment on or off (off when made).
+    pub fn adjusting_shading(self, on: bool) -> InverseRays<'l> {
+        InverseRays { shading: on, ..self }
     }
 }
 
@@ -124,6 +138,8 @@ impl InverseRays<'_> {
                     .unwrap_or_else(|_| super::inverse::first_order(self.lattice, q)),
             }
         };
+        let scene_map = kernel.gradient_to_scene();
+        let mut normals = scene_map;
         let mut a = k0;
         let mut pa = back(a);
         while a <= k1 {
@@ -133,6 +149,13 @@ impl InverseRays<'_> {
             let dir = (pb - pa) / ((b - a) as f64 * step);
             let origin = pa - dir * (a as f64 * step);
             if let Some((t0, t1)) = slab(origin, dir, DVec3::ZERO, hi, (a as f64 * step, (b - 1) as f64 * step)) {
+                if self.shading {
+                    // The inverse transpose of the Jacobian at the piece's middle (undeformed
+                    // space), then the scene's map; a singular map keeps the previous piece's.
+                    if let Some(n) = self.lattice.normal_map((pa + pb) * 0.5) {
+                        normals = scene_map * n.as_mat3();
+                    }
+                }
                 let (first, last) = ((t0 / step).ceil() as i64, (t1 / step).floor() as i64);
                 let piece = Piece::new(
                     origin.as_vec3(),
@@ -141,7 +164,7 @@ impl InverseRays<'_> {
                     ray.dir.as_vec3(),
                     step as f32,
                     (first.max(a), last.min(b - 1)),
-                    kernel.gradient_to_scene(),
+                    normals,
                 );
                 out.extend(piece.ok());
             }
