@@ -354,9 +354,10 @@ pub struct RenderArgs {
     #[arg(long, value_name = "VOXELS", value_parser = parse_positive, requires = "deform", allow_hyphen_values = true)]
     pub subcube: Option<f64>,
 
-    /// How a deformed ray is cut into straight pieces: fixed:N, a division point every N voxels
-    /// (Fig. 6.14). [default: fixed:2]
-    #[arg(long, value_name = "fixed:N", requires = "deform", allow_hyphen_values = true)]
+    /// How a deformed ray is cut into straight pieces: adaptive (pieces from half a voxel to half
+    /// a subcube, within 0.5 voxel of the curve; adaptive:D for D voxels), or fixed:N, a division
+    /// point every N voxels (Fig. 6.14). [default: adaptive]
+    #[arg(long, value_name = "adaptive[:D]|fixed:N", requires = "deform", allow_hyphen_values = true)]
     pub division: Option<String>,
 
     /// The deformed-point cache: the inverse evaluated once on a grid every 2 voxels and

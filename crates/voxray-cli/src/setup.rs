@@ -353,7 +353,7 @@ impl Job {
             None => Motion::parse(spec).context("--deform")?,
         };
         motion.apply(&mut lattice).context("--deform")?;
-        let division = Division::parse(self.args.division.as_deref().unwrap_or("fixed:2"))
+        let division = Division::parse(self.args.division.as_deref().unwrap_or("adaptive"))
             .map_err(anyhow::Error::msg)
             .context("--division")?;
         let inverse: InverseMethod =

@@ -120,3 +120,49 @@ fn shading_adjustment_turns_the_normals_with_the_volume() {
     assert!(on < 0.01, "adjusted: {on} % from the rotated volume");
     assert!(off > 2.0 * on && off > 1.0, "unadjusted {off} % against adjusted {on} %: the adjustment does not matter");
 }
+
+/// The largest distance, over every sample of every pixel ray, between the polyline the division
+/// makes and the mapped-back curve sampled at every sample (the first-order inverse).
+fn polyline_gap(lattice: &Lattice, division: Division) -> f64 {
+    let v = phantom::shepp_logan(64);
+    let opacity = classify(&v, &phantom::default_transfer());
+    let settings = RenderSettings::reference();
+    let scene =
+        Scene::new(&opacity, None, &v.geometry(), &Placement::default(), &[], &Material::default(), settings).unwrap();
+    let kernel = Kernel::new(&scene);
+    let cam =
+        Camera::orbit(scene.center(), scene.radius(), 30.0, 20.0, 1.0, Projection::Perspective { fov_y_deg: 30.0 });
+    let pixels = cam.pixels(24, 24);
+    let rays = InverseRays::new(lattice, InverseMethod::FirstOrder, division, None);
+    let mut worst = 0.0f64;
+    let mut pieces = Vec::new();
+    for y in 0..24 {
+        for x in 0..24 {
+            let ray = pixels.ray(x, y);
+            pieces.clear();
+            rays.path(&kernel, &ray, &mut pieces);
+            let (o, d) = kernel.index_ray(&ray);
+            for p in &pieces {
+                let (a, b) = p.samples();
+                for k in a..=b {
+                    let curve = voxray_core::deform::inverse::first_order(lattice, o + d * (k as f64 * kernel.step()));
+                    worst = worst.max(p.at(k).0.as_dvec3().distance(curve));
+                }
+            }
+        }
+    }
+    worst
+}
+
+/// Adaptive division keeps the polyline within half a voxel of the curve (as eq. 6.8 asks); fixed
+/// division at 4 voxels does not on a strong wave.
+#[test]
+fn adaptive_division_follows_the_curve() {
+    let mut wave = Lattice::new([64, 64, 64], 8.0).unwrap();
+    "circle:amplitude=8,frequency=3".parse::<Motion>().unwrap().apply(&mut wave).unwrap();
+    let adaptive = polyline_gap(&wave, Division::Adaptive(0.5));
+    let fixed = polyline_gap(&wave, Division::Fixed(4.0));
+    // Measured: adaptive 0.4995 voxel, fixed 0.61.
+    assert!(adaptive <= 0.5, "adaptive division strays {adaptive} voxels from the curve");
+    assert!(fixed > 0.5, "fixed division at 4 voxels stays within {fixed} voxels: the wave is too weak for the test");
+}

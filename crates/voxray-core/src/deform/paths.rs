@@ -14,8 +14,8 @@
 //! the map is singular there, the piece keeps the previous piece's map (the undeformed one at the
 //! ray's start). Pieces with maps of their own are marched one sample at a time.
 //!
-//! Built: fixed division (Fig. 6.14), shading adjustment. Not yet built: adaptive division,
-//! bricks, opacity compensation.
+//! Built: adaptive and fixed division (Fig. 6.14), shading adjustment. Not yet built: bricks,
+//! opacity compensation.
 
 use glam::DVec3;
 
@@ -29,19 +29,34 @@ pub enum Division {
     /// A division point every so many voxels of the straight ray in deformed space (at least one
     /// sample apart).
     Fixed(f64),
+    /// Pieces as long as the curve allows (§6.2.2–6.2.3): from half a voxel up to half a subcube,
+    /// doubled after each piece and halved until the mapped-back curve at a quarter, half and
+    /// three quarters of the piece lies within this many voxels (0.5, the dissertation's `d`) of
+    /// its chord. (The dissertation bounds the same distance through the local curvature radius,
+    /// eqs. 6.8–6.18; measuring it costs three inverse evaluations a trial, cheap with the point
+    /// cache.)
+    Adaptive(f64),
 }
 
 impl Division {
-    /// Parses the command-line form `fixed:N` (a division point every N voxels, N > 0).
+    /// Parses the command-line form: `adaptive` (within half a voxel of the curve), `adaptive:D`
+    /// (within D voxels) or `fixed:N` (a division point every N voxels).
     pub fn parse(s: &str) -> Result<Division, String> {
+        if s.trim() == "adaptive" {
+            return Ok(Division::Adaptive(0.5));
+        }
         match s.trim().split_once(':') {
+            Some(("adaptive", n)) => match n.trim().parse::<f64>() {
+                Ok(v) if v > 0.0 && v.is_finite() && v <= 1e6 => Ok(Division::Adaptive(v)),
+                _ => Err(format!("the adaptive division's distance must be a positive number of voxels, not '{n}'")),
+            },
             Some(("fixed", n)) => match n.trim().parse::<f64>() {
                 Ok(v) if v > 0.0 && v.is_finite() && v <= 1e6 => Ok(Division::Fixed(v)),
                 _ => Err(format!("the fixed division's length must be a positive number of voxels, not '{n}'")),
             },
             _ => Err(format!(
-                "unknown division '{s}'; must be fixed:N (a division point every N voxels; adaptive and \
-                 bricks are not built yet)"
+                "unknown division '{s}'; must be adaptive, adaptive:D (within D voxels of the curve) or \
+                 fixed:N (a division point every N voxels; bricks are not built yet)"
             )),
         }
     }
@@ -125,9 +140,8 @@ impl InverseRays<'_> {
             return;
         }
         let (k0, k1) = (k0 as i64, k1 as i64);
-        let Division::Fixed(voxels) = self.division;
         let per_sample = d.length() * step;
-        let every = ((voxels / per_sample).round() as i64).max(1);
+        let samples_of = |voxels: f64| ((voxels / per_sample).round() as i64).max(1);
         let back = |k: i64| {
             let q = o + d * (k as f64 * step);
             match self.cache {
@@ -142,9 +156,33 @@ impl InverseRays<'_> {
         let mut normals = scene_map;
         let mut a = k0;
         let mut pa = back(a);
+        // The adaptive division's bounds and its last piece's length, in samples.
+        let (shortest, longest) = (samples_of(0.5), samples_of(self.lattice.subcube() * 0.5));
+        let mut length = longest;
         while a <= k1 {
-            let b = (a + every).min(k1 + 1);
-            let pb = back(b);
+            let (b, pb) = match self.division {
+                Division::Fixed(voxels) => {
+                    let b = (a + samples_of(voxels)).min(k1 + 1);
+                    (b, back(b))
+                }
+                Division::Adaptive(within) => {
+                    length = (length * 2).min(longest);
+                    loop {
+                        let b = (a + length).min(k1 + 1);
+                        let pb = back(b);
+                        // The curve against the chord at a quarter, half and three quarters.
+                        let near = |m: i64| {
+                            let chord = pa + (pb - pa) * ((m - a) as f64 / (b - a) as f64);
+                            back(m).distance(chord) <= within
+                        };
+                        let quarters = [(b - a) / 4, (b - a) / 2, 3 * (b - a) / 4].map(|j| a + j);
+                        if length <= shortest || b - a < 2 || quarters.into_iter().all(near) {
+                            break (b, pb);
+                        }
+                        length = (length / 2).max(shortest);
+                    }
+                }
+            };
             // Samples a .. b (the last piece takes k1 too, as `b = k1 + 1`), on the segment pa → pb.
             let dir = (pb - pa) / ((b - a) as f64 * step);
             let origin = pa - dir * (a as f64 * step);
