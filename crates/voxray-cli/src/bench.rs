@@ -137,6 +137,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 "evaluated_per_ray": last.evaluated as f64 / rays.max(1) as f64,
                 "composited_per_ray": last.composited as f64 / rays.max(1) as f64,
                 "segments_per_ray": last.segments as f64 / rays.max(1) as f64,
+                "pieces_per_ray": last.pieces as f64 / rays.max(1) as f64,
                 "terminated_fraction": last.terminated as f64 / rays.max(1) as f64,
             });
             out!("{o}")?;

@@ -65,6 +65,10 @@ pub struct Stats {
     /// Points composited: ordinary samples and the sub-samples of coherent segments.
     #[serde(default)]
     pub composited: u64,
+    /// Straight pieces of the rays' paths marched ([`render_paths`]; a straight ray through the
+    /// box is one, and [`render`] does not count them).
+    #[serde(default)]
+    pub pieces: u64,
     /// Wall-clock time of the render, milliseconds.
     pub time_ms: f64,
 }
@@ -88,6 +92,7 @@ impl Stats {
         self.segments += o.segments;
         self.evaluated += o.evaluated;
         self.composited += o.composited;
+        self.pieces += o.pieces;
     }
 }
 
@@ -551,6 +556,7 @@ pub fn render_paths(
                 }
                 stats.rays = px.len() as u64;
                 stats.rays_hit = paths.iter().filter(|p| !p.is_empty()).count() as u64;
+                stats.pieces = pieces.len() as u64;
                 progress(done.fetch_add(1, Ordering::Relaxed) + 1, bands);
                 Ok(stats)
             },
