@@ -35,15 +35,7 @@ fi
 root=$(cd "$(dirname "$0")/.." && pwd)
 data="$root/../shared/data"
 
-abs_bin() {
-  local b=$1
-  case "$b" in */*) ;; *) b=$(command -v "$b" || true) ;; esac
-  if [ -z "$b" ] || [ ! -f "$b" ] || [ ! -x "$b" ]; then
-    echo "same-bytes.sh: '$1' is not an executable file (build it with cargo build --release -p voxray-cli)" >&2
-    exit 2
-  fi
-  echo "$(cd "$(dirname "$b")" && pwd)/$(basename "$b")"
-}
+. "$root/scripts/lib/binary.sh"
 base=$(abs_bin "$1")
 new=$(abs_bin "$2")
 out=${3:-$(mktemp -d /tmp/same-bytes.XXXXXX)}

@@ -59,15 +59,7 @@ fi
 root=$(cd "$(dirname "$0")/.." && pwd)
 data="$root/../shared/data"
 
-abs_bin() {
-  local b=$1
-  case "$b" in */*) ;; *) b=$(command -v "$b" || true) ;; esac
-  if [ -z "$b" ] || [ ! -f "$b" ] || [ ! -x "$b" ]; then
-    echo "same-speed.sh: '$1' is not an executable file (build it with cargo build --release -p voxray-cli)" >&2
-    exit 2
-  fi
-  echo "$(cd "$(dirname "$b")" && pwd)/$(basename "$b")"
-}
+. "$root/scripts/lib/binary.sh"
 base=$(abs_bin "${args[0]}")
 new=$(abs_bin "${args[1]}")
 for b in "$base" "$new"; do

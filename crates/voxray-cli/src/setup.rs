@@ -154,8 +154,9 @@ fn load_raw_input(
     Ok((volume, format.name(), label, false))
 }
 
-/// The largest transfer-function file read: 16 MiB (one is a few hundred bytes).
-const TF_FILE_BYTES: u64 = 16 << 20;
+/// The largest text input read (a transfer function, control-point displacements): 16 MiB (one is
+/// a few hundred bytes to a few hundred kilobytes).
+const TEXT_FILE_BYTES: u64 = 16 << 20;
 
 /// One view to render: a label, its camera and its lights.
 pub struct ViewJob {
@@ -238,7 +239,7 @@ impl Job {
     /// Resolves options against the scene and the input.
     pub fn new(args: &RenderArgs, input_args: &InputArgs, scene: Option<&BenchScene>, input: &Input) -> Result<Job> {
         let mut tf = if let Some(file) = &args.tf {
-            let text = voxray_io::read_text(file, TF_FILE_BYTES, &ReadOptions::with_budget(input_args.budget()))
+            let text = voxray_io::read_text(file, TEXT_FILE_BYTES, &ReadOptions::with_budget(input_args.budget()))
                 .context("cannot read the transfer function (--tf)")?;
             TransferFunction::from_json(&text).with_context(|| format!("in {}", file.display()))?
         } else if let Some([lth, hth, high_op]) = args.ramp {
@@ -344,7 +345,7 @@ impl Job {
             .context("--subcube")?;
         let motion = match spec.strip_prefix("points:") {
             Some(file) => {
-                let text = voxray_io::read_text(Path::new(file), 16 << 20, &ReadOptions::default())
+                let text = voxray_io::read_text(Path::new(file), TEXT_FILE_BYTES, &ReadOptions::default())
                     .with_context(|| format!("--deform points:{file}"))?;
                 PointsFile::from_json(&text)
                     .and_then(|p| p.motion_for(&lattice))
