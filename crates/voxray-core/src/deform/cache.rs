@@ -12,7 +12,7 @@
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::{InverseMethod, Lattice, inverse};
+use super::{InverseMethod, Lattice};
 
 /// Nodes a cache may hold: 2²⁴ (200 MiB of `f32` positions at the most).
 pub const MAX_NODES: usize = 1 << 24;
@@ -49,8 +49,7 @@ impl PointCache {
             .map(|i| {
                 let (x, y, z) = (i % n[0], i / n[0] % n[1], i / (n[0] * n[1]));
                 let q = lo + DVec3::new(x as f64, y as f64, z as f64) * spacing;
-                let p = method.invert(lattice, q).unwrap_or_else(|_| inverse::first_order(lattice, q));
-                p.as_vec3().to_array()
+                method.invert_or_first_order(lattice, q).as_vec3().to_array()
             })
             .collect();
         Some(PointCache { lo, spacing, n, back })
@@ -93,7 +92,7 @@ impl PointCache {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use crate::deform::Motion;
+    use crate::deform::{Motion, inverse};
 
     /// The cache interpolates the inverse: within a small fraction of a voxel of the uncached
     /// inverse at amplitude 15, exactly where the lattice rests.

@@ -84,6 +84,13 @@ impl InverseMethod {
             InverseMethod::Exact => exact(lattice, q),
         }
     }
+
+    /// [`InverseMethod::invert`], falling back to the first-order inverse where it has no answer
+    /// (the exact inverse where the map folds or Newton does not converge): what a ray's division
+    /// points take, so that a ray never loses a point.
+    pub fn invert_or_first_order(self, lattice: &Lattice, q: DVec3) -> DVec3 {
+        self.invert(lattice, q).unwrap_or_else(|_| first_order(lattice, q))
+    }
 }
 
 impl FromStr for InverseMethod {

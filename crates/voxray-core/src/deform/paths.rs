@@ -146,10 +146,7 @@ impl InverseRays<'_> {
             let q = o + d * (k as f64 * step);
             match self.cache {
                 Some(cache) => cache.invert(q),
-                None => self
-                    .inverse
-                    .invert(self.lattice, q)
-                    .unwrap_or_else(|_| super::inverse::first_order(self.lattice, q)),
+                None => self.inverse.invert_or_first_order(self.lattice, q),
             }
         };
         let scene_map = kernel.gradient_to_scene();
